@@ -1,0 +1,1 @@
+"""Datasets: the ``transforms.json`` format and its images."""

@@ -1,0 +1,92 @@
+"""Reading and writing the dataset's images: 8-bit PNG masks and RGB, float32 EXR depth."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+#: Single channel name of depth EXRs (read by OpenEXR, OpenCV and Mitsuba as gray).
+DEPTH_CHANNEL = "Y"
+
+
+def _atomic(path: Path, write) -> None:
+    """Call ``write(tmp_path)`` and rename into place, so no reader sees a partial file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_mask(path: Path, mask: np.ndarray) -> None:
+    """Write a boolean mask, shape (h, w), as an 8-bit PNG (255 = True)."""
+    img = Image.fromarray(np.where(mask, 255, 0).astype(np.uint8), mode="L")
+    _atomic(Path(path), lambda p: img.save(p, format="PNG"))
+
+
+def read_gray(path: Path) -> np.ndarray:
+    """Read a PNG as uint8, shape (h, w); RGB(A) images are reduced to their first channel."""
+    with Image.open(path) as img:
+        arr = np.asarray(img)
+    return arr if arr.ndim == 2 else arr[..., 0]
+
+
+def srgb_encode(linear: np.ndarray) -> np.ndarray:
+    """Linear RGB in [0, inf) to 8-bit sRGB, same shape, dtype uint8."""
+    x = np.clip(linear, 0.0, 1.0)
+    srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    return np.round(srgb * 255.0).astype(np.uint8)
+
+
+def write_rgb(path: Path, linear_rgb: np.ndarray) -> None:
+    """Write linear RGB, shape (h, w, 3), as an 8-bit sRGB PNG."""
+    img = Image.fromarray(srgb_encode(linear_rgb), mode="RGB")
+    _atomic(Path(path), lambda p: img.save(p, format="PNG"))
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    """Read an image as uint8 RGB, shape (h, w, 3)."""
+    with Image.open(path) as img:
+        return np.asarray(img.convert("RGB"))
+
+
+def write_depth(path: Path, depth: np.ndarray) -> None:
+    """Write a depth map, shape (h, w), as a single-channel float32 EXR (ZIP)."""
+    import OpenEXR
+
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    data = np.ascontiguousarray(depth, dtype=np.float32)
+
+    def write(tmp):
+        with OpenEXR.File(header, {DEPTH_CHANNEL: data}) as f:
+            f.write(tmp)
+
+    _atomic(Path(path), write)
+
+
+def read_depth(path: Path) -> np.ndarray:
+    """Read a depth EXR written by :func:`write_depth`, shape (h, w), float32."""
+    import OpenEXR
+
+    with OpenEXR.File(str(path)) as f:
+        channels = f.channels()
+        name = DEPTH_CHANNEL if DEPTH_CHANNEL in channels else next(iter(channels))
+        return np.asarray(channels[name].pixels, dtype=np.float32)
+
+
+def image_size(path: Path) -> tuple[int, int]:
+    """(width, height) of a PNG or EXR without decoding all of it."""
+    path = Path(path)
+    if path.suffix.lower() == ".exr":
+        h, w = read_depth(path).shape
+        return w, h
+    with Image.open(path) as img:
+        return img.size

@@ -1,0 +1,1 @@
+"""Ground-truth synthesis: exact shadow masks, depths and RGB renders with Mitsuba."""
