@@ -120,8 +120,9 @@ def camera_from_sensor(sensor) -> CameraView:
         raise SceneError(f"sensor {sensor.id()!r} is a {sensor.class_name()}; "
                          "only perspective sensors are supported")
     params = mi.traverse(sensor)
-    if abs(float(params["principal_point_offset_x"])) > 0 or \
-            abs(float(params["principal_point_offset_y"])) > 0:
+    offsets = np.concatenate([_np(params["principal_point_offset_x"]),
+                              _np(params["principal_point_offset_y"])])
+    if np.any(offsets != 0):
         raise SceneError(f"sensor {sensor.id()!r}: principal point offsets are not supported")
     w, h = (int(x) for x in sensor.film().size())
     intr = Intrinsics.from_fov(w, h, float(_np(params["x_fov"])[0]))
@@ -218,7 +219,8 @@ def object_mesh(shape) -> trimesh.Trimesh:
     if shape.is_mesh():
         vertices = np.asarray(shape.vertex_positions_buffer(), np.float64).reshape(-1, 3)
         faces = np.asarray(shape.faces_buffer(), np.int64).reshape(-1, 3)
-        return trimesh.Trimesh(vertices, faces, process=False)
+        # Mitsuba splits vertices along creases (a cube has 24); merge them back.
+        return trimesh.Trimesh(vertices, faces, process=True)
     if shape.class_name() == "Sphere":
         bbox = shape.bbox()
         lo, hi = _np(bbox.min), _np(bbox.max)

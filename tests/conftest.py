@@ -1,0 +1,63 @@
+"""Shared fixtures: the Dr.Jit variant and small scenes written on the fly."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from shadowcarve.backend import init
+
+REPO = Path(__file__).resolve().parent.parent
+SCENES = REPO / "scenes"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def variant():
+    """Every test runs on the CPU variant ``llvm_ad_rgb``."""
+    info = init("cpu")
+    assert info.variant == "llvm_ad_rgb"
+    return info.variant
+
+
+FLOOR = """
+    <shape type="rectangle" id="floor">
+        <transform name="to_world"><scale value="20"/><rotate x="1" angle="-90"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.5"/></bsdf>
+    </shape>"""
+
+
+def write_scene(folder: Path, body: str, sidecar: str = "", name: str = "scene") -> Path:
+    """Write ``name.xml`` (with ``body`` inside <scene>) and ``name.toml``; return the XML path."""
+    folder.mkdir(parents=True, exist_ok=True)
+    xml = folder / f"{name}.xml"
+    xml.write_text(f'<scene version="3.0.0">\n{body}\n</scene>\n')
+    if sidecar:
+        (folder / f"{name}.toml").write_text(textwrap.dedent(sidecar))
+    return xml
+
+
+@pytest.fixture
+def sphere_scene(tmp_path):
+    """A sphere of radius 0.3 at (0, 0.5, 0) above a floor, one point light, 4 cameras."""
+    body = FLOOR + """
+    <shape type="sphere" id="ball">
+        <point name="center" x="0" y="0.5" z="0"/><float name="radius" value="0.3"/>
+    </shape>
+    <emitter type="point" id="lamp">
+        <point name="position" x="0.8" y="2.0" z="0.5"/><rgb name="intensity" value="10"/>
+    </emitter>"""
+    sidecar = """
+        receivers = ["floor"]
+        [camera]
+        width = 64
+        height = 48
+        fov_deg = 50.0
+        [orbit]
+        views = 4
+        radius = 2.5
+        elevation_deg = [20.0, 60.0]
+        target = [0.0, 0.3, 0.0]
+    """
+    return write_scene(tmp_path, body, sidecar)

@@ -1,0 +1,28 @@
+"""The command line: exit codes and one-line errors."""
+
+import subprocess
+import sys
+
+from shadowcarve.cli import main
+
+from .conftest import SCENES
+
+
+def test_synth_writes_a_dataset(tmp_path, capsys):
+    out = tmp_path / "cuboid"
+    assert main(["synth", str(SCENES / "cuboid.xml"), "--out", str(out), "--views", "3",
+                 "--resolution", "20"]) == 0
+    assert "3 cameras x 1 light(s) = 3 frames at 20x20" in capsys.readouterr().out
+    assert (out / "transforms.json").is_file() and len(list((out / "masks").iterdir())) == 3
+
+
+def test_bad_scene_is_one_line_and_exit_2(tmp_path, capsys):
+    assert main(["synth", str(tmp_path / "nope.xml")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("shadowcarve: error:") and err.count("\n") == 1
+
+
+def test_console_script_runs_as_a_module():
+    done = subprocess.run([sys.executable, "-m", "shadowcarve", "--version"],
+                          capture_output=True, text=True, check=True)
+    assert done.stdout.startswith("shadowcarve ")
