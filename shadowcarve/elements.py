@@ -43,6 +43,9 @@ class Light:
     """Spot: half-angle of full intensity; Mitsuba blends smoothly to the cutoff."""
 
     def __post_init__(self):
+        for key in ("position", "direction", "intensity"):
+            if getattr(self, key) is not None:
+                object.__setattr__(self, key, _vec(getattr(self, key)))
         if self.type not in LIGHT_TYPES:
             raise ValueError(f"unknown light type {self.type!r}; expected one of {LIGHT_TYPES}")
         if self.type in ("point", "spot") and self.position is None:
@@ -96,6 +99,10 @@ class Receiver:
     """Half-edge vector."""
     type: str = "rectangle"
 
+    def __post_init__(self):
+        for key in ("center", "axis_u", "axis_v"):
+            object.__setattr__(self, key, _vec(getattr(self, key)))
+
     @property
     def normal(self) -> np.ndarray:
         """Unit normal ``axis_u x axis_v``, shape (3,)."""
@@ -126,6 +133,8 @@ class Bounds:
     hi: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
 
     def __post_init__(self):
+        object.__setattr__(self, "lo", _vec(self.lo))
+        object.__setattr__(self, "hi", _vec(self.hi))
         if not np.all(np.asarray(self.hi) > np.asarray(self.lo)):
             raise ValueError(f"bounds must have max > min on every axis, got {self.lo} .. {self.hi}")
 

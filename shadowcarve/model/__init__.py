@@ -1,0 +1,1 @@
+"""The differentiable forward model: density grid, ray marching, shadow tests."""

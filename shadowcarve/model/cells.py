@@ -1,0 +1,140 @@
+"""Trilinear interpolation on a node grid through corner-packed cells.
+
+A grid of ``R`` nodes per axis (texel centres at ``(j + 0.5) / R`` of the unit
+cube, clamped at the border, exactly like ``mi.Texture3f`` and Mitsuba's
+``gridvolume``) has ``C = max(R - 1, 1)`` cells per axis. The kernels read a
+*packed* copy with the 8 corner values of each cell stored contiguously, so a
+lookup is one packet gather and a gradient one packet scatter-add. Both are far
+cheaper in Dr.Jit's LLVM backend than 8 separate gathers or atomics (measured:
+scatter-add 4.6 vs 20 ns per sample for random cells).
+
+Index conventions: node ``(z, y, x)`` is element ``(z * R + y) * R + x``; cell
+``(k, j, i)`` is ``(k * C + j) * C + i``; corner ``c = 4 dz + 2 dy + dx``.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+
+#: Corner offsets (dz, dy, dx) in packing order.
+CORNERS = tuple((dz, dy, dx) for dz in (0, 1) for dy in (0, 1) for dx in (0, 1))
+
+
+def cells_per_axis(res: int) -> int:
+    """Number of interpolation cells along an axis of ``res`` nodes."""
+    return max(res - 1, 1)
+
+
+def locate(p, res: int):
+    """Cell index and fractional position of unit-cube points.
+
+    Parameters
+    ----------
+    p : mi.Point3f
+        Points in unit-cube coordinates, (x, y, z).
+    res : int
+        Nodes per axis.
+
+    Returns
+    -------
+    cell : mi.UInt32
+        Packed cell index.
+    frac : mi.Vector3f
+        Position inside the cell, each component in [0, 1].
+    """
+    import mitsuba as mi
+
+    cells = cells_per_axis(res)
+    g = dr.clip(p * res - 0.5, 0.0, float(res - 1))
+    i = dr.minimum(dr.floor(g), float(cells - 1))
+    frac = g - i
+    ix, iy, iz = mi.UInt32(i.x), mi.UInt32(i.y), mi.UInt32(i.z)
+    return (iz * cells + iy) * cells + ix, frac
+
+
+def corner_weights(frac) -> list:
+    """The 8 trilinear weights, in :data:`CORNERS` order."""
+    fx, fy, fz = frac.x, frac.y, frac.z
+    gx, gy, gz = 1.0 - fx, 1.0 - fy, 1.0 - fz
+    return [gx * gy * gz, fx * gy * gz, gx * fy * gz, fx * fy * gz,
+            gx * gy * fz, fx * gy * fz, gx * fy * fz, fx * fy * fz]
+
+
+def interpolate(corners, frac):
+    """Trilinear interpolation of 8 corner values (a sequence in CORNERS order)."""
+    c00 = dr.lerp(corners[0], corners[1], frac.x)
+    c01 = dr.lerp(corners[2], corners[3], frac.x)
+    c10 = dr.lerp(corners[4], corners[5], frac.x)
+    c11 = dr.lerp(corners[6], corners[7], frac.x)
+    return dr.lerp(dr.lerp(c00, c01, frac.y), dr.lerp(c10, c11, frac.y), frac.z)
+
+
+def _cell_coords(res: int, channels: int):
+    import mitsuba as mi
+
+    cells = cells_per_axis(res)
+    idx = dr.arange(mi.UInt32, cells**3 * 8 * channels)
+    channel = idx % channels
+    corner = (idx // channels) % 8
+    cell = idx // (8 * channels)
+    i, j, k = cell % cells, (cell // cells) % cells, cell // (cells * cells)
+    dz, dy, dx = corner // 4, (corner // 2) % 2, corner % 2
+    top = res - 1
+    node = (dr.minimum(k + dz, top) * res + dr.minimum(j + dy, top)) * res + dr.minimum(i + dx, top)
+    return node, channel
+
+
+def pack(nodes: list, res: int):
+    """Corner-packed copy of one or more node grids (no AD).
+
+    Parameters
+    ----------
+    nodes : list of mi.Float
+        Each of size ``res**3``; with several, their values are interleaved
+        per corner (``channels`` floats per corner).
+
+    Returns
+    -------
+    mi.Float
+        Size ``cells**3 * 8 * len(nodes)``.
+    """
+    import mitsuba as mi
+
+    node, channel = _cell_coords(res, len(nodes))
+    out = dr.gather(mi.Float, nodes[0], node)
+    for c in range(1, len(nodes)):
+        out = dr.select(channel == c, dr.gather(mi.Float, nodes[c], node), out)
+    return out
+
+
+def unpack_gradient(packed_grad, res: int, channels: int) -> list:
+    """Sum a corner-packed gradient back onto the node grid(s): the adjoint of :func:`pack`.
+
+    Each node gathers from the (at most 8) cell corners that refer to it, so the
+    reduction is a coherent gather rather than a scatter with atomics.
+
+    Returns
+    -------
+    list of mi.Float
+        One node gradient of size ``res**3`` per channel.
+    """
+    import mitsuba as mi
+
+    cells = cells_per_axis(res)
+    if res == 1:  # one cell whose 8 corners are all node 0
+        total = [dr.zeros(mi.Float, 1) for _ in range(channels)]
+        for corner in range(8):
+            for c in range(channels):
+                total[c] += dr.gather(mi.Float, packed_grad, mi.UInt32(corner * channels + c))
+        return total
+    idx = dr.arange(mi.UInt32, res**3)
+    x, y, z = mi.Int32(idx % res), mi.Int32((idx // res) % res), mi.Int32(idx // (res * res))
+    out = [dr.zeros(mi.Float, res**3) for _ in range(channels)]
+    for corner, (dz, dy, dx) in enumerate(CORNERS):
+        ci, cj, ck = x - dx, y - dy, z - dz
+        valid = (ci >= 0) & (cj >= 0) & (ck >= 0) & (ci < cells) & (cj < cells) & (ck < cells)
+        cell = mi.UInt32((ck * cells + cj) * cells + ci)
+        base = (cell * 8 + corner) * channels
+        for c in range(channels):
+            out[c] += dr.gather(mi.Float, packed_grad, base + c, valid)
+    return out

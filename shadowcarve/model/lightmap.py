@@ -1,0 +1,352 @@
+"""Deep shadow maps: a light's optical depth, tabulated once per step.
+
+Visibility from a light, ``V(x) = exp(-integral of sigma from x to the light)``,
+is needed at every camera sample. Marching to the light from each sample would
+cost a march per sample; instead we march once per step from the light through
+the reconstruction box and store the cumulative optical depth along each light
+ray at regular distances (a *deep shadow map*), then look it up trilinearly.
+
+A point or spot light uses up to six cube-map faces (90 degree pinhole views
+along +-X, +-Y, +-Z), each cropped to the part of the box it sees, so a light
+inside or on the box is covered as well as a distant one. A directional light
+uses one orthographic view. Each view is a grid of ``res x res`` light rays with
+``slices + 1`` stored optical depths at distances ``r0 + j (r1 - r0) / slices``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+from ..elements import Bounds, Light
+from .cells import cells_per_axis, corner_weights, interpolate, locate, pack, unpack_gradient
+from .march import BLOCK
+from .jit import point3, vector3
+
+# Right and up vectors of the six cube faces, indexed by forward axis and sign.
+_FACES = [
+    ((1, 0, 0), (0, 0, -1), (0, 1, 0)), ((-1, 0, 0), (0, 0, 1), (0, 1, 0)),
+    ((0, 1, 0), (1, 0, 0), (0, 0, -1)), ((0, -1, 0), (1, 0, 0), (0, 0, 1)),
+    ((0, 0, 1), (1, 0, 0), (0, 1, 0)), ((0, 0, -1), (-1, 0, 0), (0, 1, 0)),
+]
+
+
+@dataclass(frozen=True)
+class LightView:
+    """One view of a deep shadow map."""
+
+    perspective: bool
+    """Pinhole at ``origin`` (point, spot) or orthographic (directional)."""
+    origin: tuple
+    """Light position, or a point on the orthographic view's image plane."""
+    forward: tuple
+    right: tuple
+    up: tuple
+    window: tuple
+    """(u0, u1, v0, v1): the image-plane rectangle covered (tangent units for pinholes)."""
+    r_range: tuple
+    """(r0, r1): distances from the light (or the plane) covered by the slices."""
+    res: int
+    """Light rays per side."""
+    slices: int
+    """Intervals along each ray; ``slices + 1`` optical depths are stored."""
+
+
+def _box_corners(bounds: Bounds) -> np.ndarray:
+    lo, hi = np.asarray(bounds.lo), np.asarray(bounds.hi)
+    return np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]]
+                     for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+
+
+def _pad(window, margin):
+    u0, u1, v0, v1 = window
+    du, dv = (u1 - u0) * margin, (v1 - v0) * margin
+    return (u0 - du, u1 + du, v0 - dv, v1 + dv)
+
+
+def light_views(light: Light, bounds: Bounds, res: int, step: float) -> list[LightView]:
+    """The views that cover ``bounds`` for one light.
+
+    Parameters
+    ----------
+    light
+        Point, spot or directional light.
+    bounds
+        The reconstruction box.
+    res
+        Light rays per side of each view.
+    step
+        Target distance between slices (world units).
+    """
+    corners = _box_corners(bounds)
+    margin = 1.5 / res  # one and a half light pixels each side: lookups stay interior
+    if light.type == "directional":
+        fwd = np.asarray(light.direction, float)
+        right = np.cross(fwd, [0.0, 1.0, 0.0] if abs(fwd[1]) < 0.9 else [1.0, 0.0, 0.0])
+        right /= np.linalg.norm(right)
+        up = np.cross(right, fwd)
+        centre = corners.mean(0)
+        radius = float(np.linalg.norm(corners[0] - centre))
+        origin = centre - fwd * radius * 1.01
+        q = corners - origin
+        window = _pad((float((q @ right).min()), float((q @ right).max()),
+                       float((q @ up).min()), float((q @ up).max())), margin)
+        r1 = float((q @ fwd).max())
+        slices = max(1, int(np.ceil(r1 / step)))
+        return [LightView(False, tuple(origin), tuple(fwd), tuple(right), tuple(up), window,
+                          (0.0, r1), res, slices)]
+    pos = np.asarray(light.position, float)
+    q_corners = corners - pos
+    lo, hi = np.asarray(bounds.lo), np.asarray(bounds.hi)
+    r0 = float(np.linalg.norm(np.maximum(lo - pos, 0) + np.maximum(pos - hi, 0)))
+    r1 = float(np.linalg.norm(q_corners, axis=1).max())
+    slices = max(1, int(np.ceil((r1 - r0) / step)))
+    views = []
+    for fwd, right, up in _FACES:
+        fwd, right, up = (np.asarray(a, float) for a in (fwd, right, up))
+        z = q_corners @ fwd
+        if np.all(z <= 0):
+            continue  # the box is entirely behind this face
+        if np.any(z <= 1e-9):
+            window = (-1.0, 1.0, -1.0, 1.0)  # the box straddles the face's plane
+        else:
+            u, v = (q_corners @ right) / z, (q_corners @ up) / z
+            window = (max(-1.0, u.min()), min(1.0, u.max()), max(-1.0, v.min()), min(1.0, v.max()))
+            if window[0] >= window[1] or window[2] >= window[3]:
+                continue
+        views.append(LightView(True, tuple(pos), tuple(fwd), tuple(right), tuple(up),
+                               _pad(window, margin), (r0, r1), res, slices))
+    return views
+
+
+@dataclass
+class _ViewRays:
+    """The light rays of one view in the grid's unit-cube frame (see :class:`Segments`)."""
+
+    origin: object
+    direction: object
+    t_in: object
+    """Box entry distance per ray."""
+    t_out: object
+    """Box exit distance per ray (< t_in for rays that miss)."""
+    t_receiver: object
+    """Distance to the first receiver along the ray (inf for none)."""
+
+
+def _receiver_distance(origins: np.ndarray, dirs: np.ndarray, receivers) -> np.ndarray:
+    """Nearest receiver hit distance of NumPy rays (inf for none)."""
+    best = np.full(len(origins), np.inf)
+    for rec in receivers:
+        n, u, v = rec.normal, np.asarray(rec.axis_u), np.asarray(rec.axis_v)
+        denom = dirs @ n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((np.asarray(rec.center) - origins) @ n) / denom
+        p = origins + np.nan_to_num(t)[:, None] * dirs - np.asarray(rec.center)
+        inside = (np.abs(p @ u / (u @ u)) <= 1) & (np.abs(p @ v / (v @ v)) <= 1)
+        hit = (np.abs(denom) > 1e-8) & (t > 0) & inside
+        best = np.where(hit & (t < best), t, best)
+    return best
+
+
+def view_rays(view: LightView, bounds: Bounds, receivers=()) -> _ViewRays:
+    """World rays of every pixel of ``view`` (row-major, v then u), in unit-cube form."""
+    import mitsuba as mi
+
+    u0, u1, v0, v1 = view.window
+    centres = (np.arange(view.res) + 0.5) / view.res
+    uu, vv = np.meshgrid(u0 + centres * (u1 - u0), v0 + centres * (v1 - v0))
+    fwd, right, up = (np.asarray(a, float) for a in (view.forward, view.right, view.up))
+    offsets = uu.reshape(-1, 1) * right + vv.reshape(-1, 1) * up
+    if view.perspective:
+        dirs = fwd + offsets
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        origins = np.broadcast_to(np.asarray(view.origin, float), dirs.shape)
+    else:
+        dirs = np.broadcast_to(fwd, offsets.shape)
+        origins = np.asarray(view.origin, float) + offsets
+    lo, extent = np.asarray(bounds.lo), np.asarray(bounds.hi) - np.asarray(bounds.lo)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_a = (lo - origins) / dirs
+        t_b = (lo + extent - origins) / dirs
+    t_a, t_b = np.nan_to_num(t_a, nan=-np.inf), np.nan_to_num(t_b, nan=np.inf)
+    t_in = np.maximum(np.minimum(t_a, t_b).max(1), 0.0)
+    t_out = np.maximum(t_a, t_b).min(1)
+    o_unit, d_unit = (origins - lo) / extent, dirs / extent
+    f32 = np.float32
+    return _ViewRays(origin=mi.Point3f(*o_unit.T.astype(f32)),
+                     direction=mi.Vector3f(*d_unit.T.astype(f32)),
+                     t_in=mi.Float(t_in.astype(f32)), t_out=mi.Float(t_out.astype(f32)),
+                     t_receiver=mi.Float(_receiver_distance(origins, dirs, receivers).astype(f32)))
+
+
+def stored_slices(view: LightView) -> int:
+    """Optical depths stored per light ray: ``slices + 1`` rounded up to a block."""
+    return ((view.slices + 1 + BLOCK - 1) // BLOCK) * BLOCK
+
+
+class LightMarch(dr.CustomOp):
+    """Cumulative optical depth along light rays: ``tau[ray, j] = sum_{i<j} sigma_i dr_i``.
+
+    Entry ``j`` is the optical depth from the start of the view's range to distance
+    ``r0 + j * dr``. The adjoint is a suffix sum along each ray:
+    ``dL/dsigma_i = dr_i * sum_{j>i} dL/dtau_j``.
+    """
+
+    def eval(self, sigma, rays: _ViewRays, view: LightView, res: int):
+        import mitsuba as mi
+
+        self.rays, self.view, self.res = rays, view, res
+        n_rays, stored = dr.width(rays.t_in), stored_slices(view)
+        self.blocks = stored // BLOCK
+        packed = pack([sigma], res)
+        out = dr.empty(mi.Float, n_rays * stored)
+        lane = dr.arange(mi.UInt32, n_rays)
+
+        def body(k, tau):
+            values = []
+            for u in range(BLOCK):
+                values.append(tau)
+                r, dt = self._sample(k * BLOCK + u)
+                cell, frac = locate(dr.fma(rays.direction, r, rays.origin), res)
+                corners = dr.gather(mi.ArrayXf, packed, cell, shape=(8, n_rays))
+                tau = dr.fma(interpolate(corners, frac), dt, tau)
+            dr.scatter(out, mi.ArrayXf(values), lane * self.blocks + k)
+            return k + 1, tau
+
+        dr.while_loop((mi.UInt32(0), dr.zeros(mi.Float, n_rays)), lambda k, tau: k < self.blocks,
+                      body, label="shadowcarve.lightmap.primal")
+        dr.eval(out)
+        return out
+
+    def _sample(self, j):
+        """Distance and effective length of sample ``j`` (0 outside the box or the range)."""
+        import mitsuba as mi
+
+        r0, r1 = self.view.r_range
+        step = (r1 - r0) / self.view.slices
+        r = mi.Float(j) * step + (r0 + 0.5 * step)
+        inside = (j < self.view.slices) & (r >= self.rays.t_in) & (r <= self.rays.t_out)
+        return r, dr.select(inside, mi.Float(step), mi.Float(0.0))
+
+    def backward(self):
+        import mitsuba as mi
+
+        grad_out = self.grad_out()
+        rays, res, blocks = self.rays, self.res, self.blocks
+        n_rays = dr.width(rays.t_in)
+        lane = dr.arange(mi.UInt32, n_rays)
+        total = dr.block_sum(grad_out, blocks * BLOCK)
+        grad = dr.zeros(mi.Float, cells_per_axis(res) ** 3 * 8)
+
+        def body(k, prefix):
+            g = dr.gather(mi.ArrayXf, grad_out, lane * blocks + k, shape=(BLOCK, n_rays))
+            for u in range(BLOCK):
+                prefix = prefix + g[u]
+                r, dt = self._sample(k * BLOCK + u)
+                cell, frac = locate(dr.fma(rays.direction, r, rays.origin), res)
+                g_sigma = (total - prefix) * dt
+                dr.scatter_reduce(dr.ReduceOp.Add, grad,
+                                  mi.ArrayXf([g_sigma * w for w in corner_weights(frac)]), cell,
+                                  mode=dr.ReduceMode.Expand)
+            return k + 1, prefix
+
+        dr.while_loop((mi.UInt32(0), dr.zeros(mi.Float, n_rays)), lambda k, p: k < blocks, body,
+                      label="shadowcarve.lightmap.adjoint")
+        self.set_grad_in("sigma", unpack_gradient(grad, res, 1)[0])
+
+    def name(self):
+        return "LightMarch"
+
+
+class DeepShadowMap:
+    """The optical depth from one light, as textures over its views.
+
+    Parameters
+    ----------
+    light, bounds
+        The light and the reconstruction box.
+    res
+        Light rays per side of each view.
+    step
+        Distance between stored slices (world units).
+    receivers
+        Known receivers; the depth test needs where each light ray meets them.
+    """
+
+    def __init__(self, light: Light, bounds: Bounds, res: int, step: float, receivers=()):
+        self.light, self.bounds = light, bounds
+        self.views = light_views(light, bounds, res, step)
+        self.rays = [view_rays(v, bounds, receivers) for v in self.views]
+        self.textures: list = []
+        self.tau: list = []
+
+    def build(self, sigma, grid_res: int) -> "DeepShadowMap":
+        """March every view through ``sigma`` (differentiable) and make the textures."""
+        import mitsuba as mi
+
+        self.tau, self.textures = [], []
+        for view, rays in zip(self.views, self.rays):
+            tau = dr.custom(LightMarch, sigma, rays, view, grid_res)
+            tensor = mi.TensorXf(tau, shape=(view.res, view.res, stored_slices(view), 1))
+            self.tau.append(tau)
+            self.textures.append(mi.Texture3f(tensor, filter_mode=dr.FilterMode.Linear,
+                                              wrap_mode=dr.WrapMode.Clamp))
+        return self
+
+    def coordinates(self, view: LightView, x, bias: float = 0.0):
+        """Texture coordinates of world points in ``view``, whether the view owns them,
+        and their distance from the light (along the view axis for a directional light)."""
+        import mitsuba as mi
+
+        fwd, right, up = (vector3(v) for v in (view.forward, view.right, view.up))
+        q = x - point3(view.origin)
+        z = dr.dot(q, fwd)
+        u0, u1, v0, v1 = view.window
+        r0, r1 = view.r_range
+        if view.perspective:
+            safe_z = dr.select(z > 0, z, 1.0)
+            u, v = dr.dot(q, right) / safe_z, dr.dot(q, up) / safe_z
+            r = dr.safe_sqrt(dr.squared_norm(q))  # finite gradient at the light
+            # A point belongs to the cube face of its dominant axis.
+            axis = [i for i in range(3) if view.forward[i] != 0][0]
+            own = z > 0
+            for other in range(3):
+                if other != axis:
+                    own &= dr.abs(q[axis]) >= dr.abs(q[other])
+        else:
+            u, v, r = dr.dot(q, right), dr.dot(q, up), z
+            own = mi.Bool(True)
+        own &= (u >= u0) & (u <= u1) & (v >= v0) & (v <= v1)
+        step = (r1 - r0) / view.slices
+        stored = stored_slices(view)
+        coords = mi.Point3f(((r - bias - r0) / step + 0.5) / stored, (u - u0) / (u1 - u0),
+                            (v - v0) / (v1 - v0))
+        return coords, own, r
+
+    def optical_depth(self, x, bias: float = 0.0):
+        """Optical depth from world points ``x`` (mi.Point3f) to the light; differentiable.
+
+        ``bias`` skips that much of the path next to ``x`` (a shadow-map bias):
+        without it a point just inside a dense surface would shadow itself.
+        """
+        import mitsuba as mi
+
+        tau = dr.zeros(mi.Float, dr.width(x))
+        for view, tex in zip(self.views, self.textures):
+            coords, own, _ = self.coordinates(view, x, bias)
+            tau += dr.select(own, tex.eval(coords)[0], 0.0)
+        return tau
+
+    def visibility(self, x, bias: float = 0.0):
+        """``exp(-optical depth)``, times the cone of a spot light; differentiable."""
+        import mitsuba as mi
+
+        vis = dr.exp(-self.optical_depth(x, bias))
+        if self.light.type == "spot":
+            axis = vector3(self.light.direction)
+            to_x = dr.normalize(dr.detach(x) - point3(self.light.position))
+            cos_cut = float(np.cos(np.radians(self.light.cutoff_angle_deg)))
+            vis = dr.select(dr.dot(to_x, axis) >= cos_cut, vis, 0.0)
+        return vis

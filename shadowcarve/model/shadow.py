@@ -1,0 +1,200 @@
+"""The two shadow tests: predicted shadow masks from a density grid.
+
+(The transmittance test reads the light's visibility at a camera sample a short
+``shadow_bias_voxels`` toward the light, like a shadow map's depth bias.)
+
+For a camera ray, the marcher gives the transmittance left at its end ``T`` and
+``D = sum w_i t_i``. Where the ray then meets a known receiver (floor) at
+``t_r``, that surface takes what is left, ``T``.
+
+``transmittance`` (default). With ``V(x) = exp(-optical depth from x to the
+light)`` from the light's deep shadow map, tabulated at the grid nodes:
+
+    shadow = sum_i w_i (1 - V(x_i)) + T * hit * (1 - V(x_r))
+
+i.e. the probability that the surface the ray sees is not lit. A ray that sees
+nothing (no density, no receiver) predicts 0, as the masks define.
+
+``depth`` (the seed's test). The expected surface point
+``x = o + d (D + T t_far)`` (``t_far``: the receiver hit, else the box exit) is
+compared with the light's expected-distance map at x's position in the light
+view, read bilinearly (the seed's code reads the nearest pixel, which has no
+gradient in the position):
+
+    shadow = clip((dist(x) - D_light(x) - epsilon) / beta, 0, 1) * (1 - T (1 - hit))
+
+``beta`` is the width of the soft step and ``epsilon`` its offset (the seed's
+beta = 1e-2 and epsilon = 0), both as fractions of the box diagonal; the last
+factor is the probability that the ray meets a surface at all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+from ..elements import Bounds, Light, Receiver
+from .grid import DensityGrid
+from .lightmap import DeepShadowMap, stored_slices
+from .march import march
+from .rays import box_interval, receiver_hit, segments
+from .jit import point3, vector3
+
+SHADOW_TESTS = ("transmittance", "depth")
+
+
+@dataclass(frozen=True)
+class ShadowConfig:
+    """Settings of the forward model."""
+
+    test: str = "transmittance"
+    """``transmittance`` or ``depth`` (the seed's test)."""
+    samples_per_voxel: float = 2.0
+    """Camera and light samples per voxel length along a ray."""
+    light_res_factor: float = 2.0
+    """Light rays per side of a shadow-map view, per grid node per side."""
+    beta: float = 1e-2
+    """Depth test: soft-step width, as a fraction of the box diagonal."""
+    epsilon: float = 0.0
+    """Depth test: soft-step offset, as a fraction of the box diagonal."""
+    shadow_bias_voxels: float = 2.0
+    """Transmittance test: length of the light path next to a camera sample that is
+    skipped, in voxels. Without it a lit surface shadows itself: for a dense
+    half-space seen and lit at equal angles, the composited visibility is 1/2 at
+    any density."""
+
+    def __post_init__(self):
+        if self.test not in SHADOW_TESTS:
+            raise ValueError(f"unknown shadow test {self.test!r}; choose one of {SHADOW_TESTS}")
+
+
+@dataclass
+class Prediction:
+    """Per-ray outputs of the forward model (mi.Float each)."""
+
+    shadow: object
+    """Predicted probability that the seen surface is in shadow."""
+    opacity: object
+    """1 - T: how much of the ray the density absorbs."""
+    depth: object
+    """Expected distance to the surface (receiver or box exit where there is no density)."""
+
+
+class ShadowModel:
+    """Predicts shadow masks for rays under one of a scene's lights.
+
+    Parameters
+    ----------
+    lights, receivers, bounds
+        From the dataset.
+    config
+        Forward-model settings.
+    """
+
+    def __init__(self, lights: list[Light], receivers: list[Receiver], bounds: Bounds,
+                 config: ShadowConfig = ShadowConfig()):
+        self.lights, self.receivers, self.bounds, self.config = lights, receivers, bounds, config
+        self._maps: dict[tuple[int, int], DeepShadowMap] = {}
+        self.diagonal = float(np.linalg.norm(np.asarray(bounds.hi) - np.asarray(bounds.lo)))
+
+    def step_length(self, grid: DensityGrid) -> float:
+        return grid.voxel_size / self.config.samples_per_voxel
+
+    def shadow_map(self, light_index: int, grid: DensityGrid) -> DeepShadowMap:
+        """The (cached) shadow-map geometry of a light at this grid resolution."""
+        key = (light_index, grid.res)
+        if key not in self._maps:
+            res = max(8, int(round(self.config.light_res_factor * grid.res)))
+            self._maps[key] = DeepShadowMap(self.lights[light_index], self.bounds, res,
+                                            self.step_length(grid), self.receivers)
+        return self._maps[key]
+
+    def predict(self, grid: DensityGrid, sigma, light_index: int, origin, direction,
+                jitter=0.5) -> Prediction:
+        """Differentiable prediction for world rays lit by light ``light_index``.
+
+        Parameters
+        ----------
+        grid
+            The grid (for its geometry; ``sigma`` carries the values and gradients).
+        sigma : mi.Float
+            ``grid.sigma()``, computed once per step and shared between lights.
+        origin, direction : mi.Point3f, mi.Vector3f
+            Camera rays (unit directions).
+        jitter : mi.Float or float
+            Sample offset in [0, 1): random while training, 0.5 for evaluation.
+        """
+        import mitsuba as mi
+
+        t_recv, normal = receiver_hit(origin, direction, self.receivers)
+        hit = dr.isfinite(t_recv)
+        seg = segments(origin, direction, self.bounds, t_recv, self.step_length(grid), jitter)
+        smap = self.shadow_map(light_index, grid).build(sigma, grid.res)
+        x_recv = dr.fma(direction, dr.select(hit, t_recv, 0.0), origin)
+        if self.config.test == "transmittance":
+            bias = self.config.shadow_bias_voxels * grid.voxel_size
+            vis_nodes = smap.visibility(grid.node_positions(), bias)
+            trans, depth, visible = march(sigma, seg, grid.res, vis=vis_nodes)
+            v_recv = smap.visibility(x_recv) * self._facing(light_index, x_recv, normal, direction)
+            shadow = (1.0 - trans) - visible + dr.select(hit, trans * (1.0 - v_recv), 0.0)
+        else:
+            trans, depth, _ = march(sigma, seg, grid.res)
+            _, t_box = box_interval(origin, direction, self.bounds)
+            t_far = dr.select(hit, t_recv, dr.maximum(t_box, 0.0))
+            x_mean = dr.fma(direction, depth + trans * t_far, origin)
+            shadow = self._depth_test(smap, x_mean) * (1.0 - dr.select(hit, 0.0, trans))
+        depth_out = depth + trans * dr.select(hit, t_recv, 0.0)
+        return Prediction(shadow=shadow, opacity=1.0 - trans, depth=depth_out)
+
+    def _facing(self, light_index: int, x, normal, view_dir):
+        """1 where the receiver is lit from the camera's side of it, else 0."""
+        import mitsuba as mi
+
+        light = self.lights[light_index]
+        if light.type == "directional":
+            to_light = -vector3(light.direction)
+        else:
+            to_light = point3(light.position) - x
+        same_side = dr.dot(normal, to_light) * dr.dot(normal, -view_dir) > 0
+        return dr.select(same_side, 1.0, 0.0)
+
+    def _depth_test(self, smap: DeepShadowMap, x):
+        """The seed's soft depth comparison against the light's expected-distance map."""
+        import mitsuba as mi
+
+        beta = self.config.beta * self.diagonal
+        eps = self.config.epsilon * self.diagonal
+        shadow = dr.zeros(mi.Float, dr.width(x))
+        for view, rays, tau in zip(smap.views, smap.rays, smap.tau):
+            dist_map = self._expected_distance(view, rays, tau)
+            coords, own, dist = smap.coordinates(view, x)
+            d_light = dist_map.eval(mi.Point2f(coords.y, coords.z))[0]
+            soft = dr.clip((dist - d_light - eps) / beta, 0.0, 1.0)
+            shadow += dr.select(own, soft, 0.0)
+        return shadow
+
+    def _expected_distance(self, view, rays, tau):
+        """Texture of the light's expected distance ``sum w_j r_j + T r_end`` per light pixel.
+
+        ``r_end`` is where the light ray meets a receiver, or far beyond the box.
+        """
+        import mitsuba as mi
+
+        stored = stored_slices(view)
+        r0, r1 = view.r_range
+        step = (r1 - r0) / view.slices
+        n_rays = view.res * view.res
+        j = dr.arange(mi.UInt32, n_rays * stored) % stored
+        trans = dr.exp(-tau)
+        # w_j = T_j - T_{j+1}; T_{j+1} of the last stored slice is the ray's end value.
+        nxt = dr.gather(mi.Float, trans, dr.arange(mi.UInt32, n_rays * stored) + 1,
+                        j + 1 < stored)
+        last = dr.gather(mi.Float, trans, dr.arange(mi.UInt32, n_rays) * stored + stored - 1)
+        nxt = dr.select(j + 1 < stored, nxt, dr.repeat(last, stored))
+        r_mid = mi.Float(j) * step + (r0 + 0.5 * step)
+        r_end = dr.select(dr.isfinite(rays.t_receiver), dr.maximum(rays.t_receiver, r1),
+                          r1 + self.diagonal)
+        dist = dr.block_sum((trans - nxt) * r_mid, stored) + last * r_end
+        return mi.Texture2f(mi.TensorXf(dist, shape=(view.res, view.res, 1)))
