@@ -34,7 +34,7 @@ class Light:
     position: tuple[float, float, float] | None = None
     """World position (point, spot)."""
     direction: tuple[float, float, float] | None = None
-    """Unit direction the light travels in (directional, spot axis)."""
+    """Direction the light travels in (directional, spot axis); normalised on construction."""
     intensity: tuple[float, float, float] = (1.0, 1.0, 1.0)
     """RGB intensity (point, spot) or irradiance (directional)."""
     cutoff_angle_deg: float | None = None
@@ -46,6 +46,11 @@ class Light:
         for key in ("position", "direction", "intensity"):
             if getattr(self, key) is not None:
                 object.__setattr__(self, key, _vec(getattr(self, key)))
+        if self.direction is not None:
+            norm = float(np.linalg.norm(self.direction))
+            if norm == 0:
+                raise ValueError("light direction is the zero vector")
+            object.__setattr__(self, "direction", tuple(x / norm for x in self.direction))
         if self.type not in LIGHT_TYPES:
             raise ValueError(f"unknown light type {self.type!r}; expected one of {LIGHT_TYPES}")
         if self.type in ("point", "spot") and self.position is None:
@@ -66,17 +71,10 @@ class Light:
     @classmethod
     def from_json(cls, obj: dict) -> "Light":
         kind = obj.get("type")
-        direction = obj.get("direction")
-        if direction is not None:
-            d = np.asarray(_vec(direction))
-            norm = np.linalg.norm(d)
-            if norm == 0:
-                raise ValueError("light direction is the zero vector")
-            direction = tuple(d / norm)
         return cls(
             type=kind,
-            position=_vec(obj["position"]) if obj.get("position") is not None else None,
-            direction=direction,
+            position=obj.get("position"),
+            direction=obj.get("direction"),
             intensity=_vec(obj.get("intensity", (1.0, 1.0, 1.0))),
             cutoff_angle_deg=obj.get("cutoff_angle_deg"),
             beam_width_deg=obj.get("beam_width_deg"),

@@ -49,8 +49,8 @@ class Activation:
 
     h_ref: float
     """Reference length."""
-    alpha_init: float = 0.01
-    """Opacity of one reference voxel at raw = 0."""
+    alpha_init: float = 1e-3
+    """Opacity of one reference voxel at raw = 0 (a ray across the box absorbs about 10 %)."""
     sigma_max_per_voxel: float = 50.0
     """Clamp on the optical depth of one reference voxel (``sigma_max = this / h_ref``)."""
 

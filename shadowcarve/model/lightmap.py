@@ -143,7 +143,8 @@ def _receiver_distance(origins: np.ndarray, dirs: np.ndarray, receivers) -> np.n
         denom = dirs @ n
         with np.errstate(divide="ignore", invalid="ignore"):
             t = ((np.asarray(rec.center) - origins) @ n) / denom
-        p = origins + np.nan_to_num(t)[:, None] * dirs - np.asarray(rec.center)
+        t = np.where(np.isfinite(t), t, -1.0)
+        p = origins + t[:, None] * dirs - np.asarray(rec.center)
         inside = (np.abs(p @ u / (u @ u)) <= 1) & (np.abs(p @ v / (v @ v)) <= 1)
         hit = (np.abs(denom) > 1e-8) & (t > 0) & inside
         best = np.where(hit & (t < best), t, best)
@@ -170,7 +171,9 @@ def view_rays(view: LightView, bounds: Bounds, receivers=()) -> _ViewRays:
     with np.errstate(divide="ignore", invalid="ignore"):
         t_a = (lo - origins) / dirs
         t_b = (lo + extent - origins) / dirs
-    t_a, t_b = np.nan_to_num(t_a, nan=-np.inf), np.nan_to_num(t_b, nan=np.inf)
+    # 0 * inf is NaN for a ray lying in a slab's plane: such a ray is inside that slab.
+    t_a = np.nan_to_num(t_a, nan=-np.inf, posinf=np.inf, neginf=-np.inf)
+    t_b = np.nan_to_num(t_b, nan=np.inf, posinf=np.inf, neginf=-np.inf)
     t_in = np.maximum(np.minimum(t_a, t_b).max(1), 0.0)
     t_out = np.maximum(t_a, t_b).min(1)
     o_unit, d_unit = (origins - lo) / extent, dirs / extent

@@ -89,8 +89,12 @@ class CameraMarch(dr.CustomOp):
 
         self.seg, self.res, self.blocks = seg, res, blocks
         self.channels = 1 if vis is None else 2
-        packed = pack([sigma] if vis is None else [sigma, vis], res)
         n_rays = seg.width()
+        if blocks == 0:  # no ray has a sample: nothing to trace (and no empty stores)
+            self.stores = None
+            return dr.full(mi.Float, 1.0, n_rays), dr.zeros(mi.Float, n_rays), \
+                dr.zeros(mi.Float, n_rays)
+        packed = pack([sigma] if vis is None else [sigma, vis], res)
         lane = dr.arange(mi.UInt32, n_rays)
         stores = [dr.empty(mi.Float, n_rays * blocks * BLOCK) for _ in range(1 + 2 * (self.channels - 1))]
 
@@ -127,6 +131,8 @@ class CameraMarch(dr.CustomOp):
     def backward(self):
         import mitsuba as mi
 
+        if self.stores is None:
+            return  # no samples, no gradient
         g_trans, g_depth, g_vis = self.grad_out()
         trans, depth, visible = self.outputs
         seg, res, blocks, channels = self.seg, self.res, self.blocks, self.channels

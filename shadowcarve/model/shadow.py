@@ -178,7 +178,8 @@ class ShadowModel:
     def _expected_distance(self, view, rays, tau):
         """Texture of the light's expected distance ``sum w_j r_j + T r_end`` per light pixel.
 
-        ``r_end`` is where the light ray meets a receiver, or far beyond the box.
+        ``r_end`` is where the light ray meets a receiver; a light ray that meets none
+        ends "at infinity" (far enough that every point on it compares as lit).
         """
         import mitsuba as mi
 
@@ -194,7 +195,7 @@ class ShadowModel:
         last = dr.gather(mi.Float, trans, dr.arange(mi.UInt32, n_rays) * stored + stored - 1)
         nxt = dr.select(j + 1 < stored, nxt, dr.repeat(last, stored))
         r_mid = mi.Float(j) * step + (r0 + 0.5 * step)
-        r_end = dr.select(dr.isfinite(rays.t_receiver), dr.maximum(rays.t_receiver, r1),
-                          r1 + self.diagonal)
+        r_end = dr.select(dr.isfinite(rays.t_receiver), rays.t_receiver,
+                          r1 + 1e4 * self.diagonal)
         dist = dr.block_sum((trans - nxt) * r_mid, stored) + last * r_end
         return mi.Texture2f(mi.TensorXf(dist, shape=(view.res, view.res, 1)))

@@ -1,0 +1,76 @@
+"""Deep shadow maps against a direct march to the light, and their gradients."""
+
+import drjit as dr
+import numpy as np
+import pytest
+
+from shadowcarve.elements import Bounds, Light
+from shadowcarve.model import reference
+from shadowcarve.model.grid import DensityGrid
+from shadowcarve.model.lightmap import DeepShadowMap, light_views
+
+from .gradcheck import check_gradient
+
+BOUNDS = Bounds((-0.5, 0.0, -0.5), (0.5, 1.0, 0.5))
+LIGHTS = {
+    "point": Light(type="point", position=(0.8, 2.0, 0.5)),
+    "point inside": Light(type="point", position=(0.1, 0.4, -0.2)),
+    "point on a face": Light(type="point", position=(0.5, 0.5, 0.0)),
+    "directional": Light(type="directional", direction=(0.3, -1.0, 0.2)),
+    "spot": Light(type="spot", position=(0.0, 2.5, 0.3), direction=(0.0, -1.0, -0.1),
+                  cutoff_angle_deg=30.0),
+}
+
+
+def smooth_sigma(res):
+    """A smooth blob, so that interpolation errors are small and the test is about the map."""
+    c = (np.arange(res) + 0.5) / res
+    z, y, x = np.meshgrid(c, c, c, indexing="ij")
+    return 6.0 * np.exp(-((x - 0.5) ** 2 + (y - 0.45) ** 2 + (z - 0.5) ** 2) / 0.04)
+
+
+def test_views_cover_the_box():
+    assert len(light_views(LIGHTS["directional"], BOUNDS, 16, 0.05)) == 1
+    assert 1 <= len(light_views(LIGHTS["point"], BOUNDS, 16, 0.05)) <= 3
+    assert len(light_views(LIGHTS["point inside"], BOUNDS, 16, 0.05)) == 6
+
+
+@pytest.mark.parametrize("name", sorted(LIGHTS))
+def test_optical_depth_matches_direct_march(name):
+    import mitsuba as mi
+
+    res = 24
+    sigma = smooth_sigma(res)
+    light = LIGHTS[name]
+    smap = DeepShadowMap(light, BOUNDS, 64, 0.01).build(
+        mi.Float(sigma.ravel().astype(np.float32)), res)
+    rng = np.random.default_rng(0)
+    x = rng.random((300, 3)) * [1.4, 1.2, 1.4] + [-0.7, -0.1, -0.7]  # inside and around
+    if light.type != "directional":  # keep away from the singular point itself
+        x = x[np.linalg.norm(x - np.asarray(light.position), axis=1) > 0.05]
+    with dr.suspend_grad():
+        got = np.asarray(smap.optical_depth(mi.Point3f(*x.T.astype(np.float32))))
+    want = reference.optical_depth_to_light(sigma, BOUNDS, light, x, step=0.002)
+    assert np.isfinite(got).all()
+    err = np.abs(got - want)
+    assert np.median(err) < 0.01 and np.percentile(err, 95) < 0.04 * max(want.max(), 1), \
+        (np.median(err), np.percentile(err, 95), want.max())
+
+
+@pytest.mark.parametrize("name", ["point", "directional", "point inside"])
+def test_gradient_through_the_light_march(name):
+    import mitsuba as mi
+
+    res = 6
+    grid = DensityGrid(BOUNDS, res)
+    smap = DeepShadowMap(LIGHTS[name], BOUNDS, 12, 0.05)
+    rng = np.random.default_rng(4)
+    x = mi.Point3f(*(rng.random((60, 3)) * [1, 1, 1] + [-0.5, 0, -0.5]).T.astype(np.float32))
+    weights = mi.Float(rng.normal(size=60).astype(np.float32))
+
+    def loss(raw):
+        sigma = grid.activation(raw)
+        return dr.sum(smap.build(sigma, res).visibility(x) * weights)
+
+    grad = check_gradient(loss, rng.normal(size=res**3) * 0.5 + 2.0, eps=2e-2)
+    assert np.abs(grad).max() > 1e-4

@@ -1,0 +1,117 @@
+"""The shadow tests end to end: reference values and gradients for every light type."""
+
+import drjit as dr
+import numpy as np
+import pytest
+
+from shadowcarve.cameras import Intrinsics, look_at, pixel_rays
+from shadowcarve.elements import Bounds, Light, Receiver
+from shadowcarve.model import reference
+from shadowcarve.model.grid import DensityGrid
+from shadowcarve.model.shadow import ShadowConfig, ShadowModel
+
+from .gradcheck import check_gradient
+from .test_lightmap import LIGHTS, smooth_sigma
+
+BOUNDS = Bounds((-0.5, 0.0, -0.5), (0.5, 1.0, 0.5))
+FLOOR = Receiver(name="floor", center=(0, 0, 0), axis_u=(5, 0, 0), axis_v=(0, 0, -5))
+
+
+def camera_rays(res=24, eye=(1.6, 1.4, 1.9)):
+    import mitsuba as mi
+
+    o, d = pixel_rays(Intrinsics.from_fov(res, res, 45.0), look_at(eye, (0, 0.35, 0), (0, 1, 0)))
+    return (mi.Point3f(*o.T.astype(np.float32)), mi.Vector3f(*d.T.astype(np.float32)), o, d)
+
+
+def reference_transmittance_shadow(sigma, light, o, d, step, bias):
+    """Composite 1 - V along each ray by brute force (V marched to the light per sample)."""
+    lo, hi = np.asarray(BOUNDS.lo), np.asarray(BOUNDS.hi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_floor = np.where(d[:, 1] < 0, -o[:, 1] / d[:, 1], np.inf)
+        on_floor = np.all(np.abs((o + np.nan_to_num(t_floor)[:, None] * d)[:, [0, 2]]) <= 5, 1)
+        t_floor = np.where(on_floor, t_floor, np.inf)
+        ta, tb = (lo - o) / d, (hi - o) / d
+    t_in = np.maximum(np.nanmax(np.minimum(ta, tb), 1), 0)
+    t_out = np.minimum(np.nanmin(np.maximum(ta, tb), 1), t_floor)
+    n = np.maximum(np.ceil((t_out - t_in) / step), 0).astype(int)
+    dt = np.where(n > 0, (t_out - t_in) / np.maximum(n, 1), 0)
+    trans, shadow = np.ones(len(o)), np.zeros(len(o))
+    for k in range(n.max()):
+        t = t_in + (k + 0.5) * dt
+        x = o + t[:, None] * d
+        tau = np.where(k < n, reference.trilinear(sigma, (x - lo) / (hi - lo)) * dt, 0)
+        vis = np.exp(-reference.optical_depth_to_light(sigma, BOUNDS, light, x, 0.01, bias))
+        shadow += trans * (1 - np.exp(-tau)) * (1 - vis)
+        trans *= np.exp(-tau)
+    hit = np.isfinite(t_floor)
+    x_floor = o + np.where(hit, t_floor, 0)[:, None] * d
+    v_floor = np.exp(-reference.optical_depth_to_light(sigma, BOUNDS, light, x_floor, 0.01))
+    if light.type == "spot":
+        to_x = x_floor - np.asarray(light.position)
+        cos = to_x @ np.asarray(light.direction) / np.linalg.norm(to_x, axis=1)
+        v_floor = np.where(cos >= np.cos(np.radians(light.cutoff_angle_deg)), v_floor, 0)
+    return shadow + np.where(hit, trans * (1 - v_floor), 0)
+
+
+@pytest.mark.parametrize("name", ["point", "directional", "spot"])
+def test_transmittance_test_matches_brute_force(name):
+    import mitsuba as mi
+
+    res = 24
+    sigma = smooth_sigma(res) * 3
+    grid = DensityGrid(BOUNDS, res, raw=grid_raw(sigma, res))
+    model = ShadowModel([LIGHTS[name]], [FLOOR], BOUNDS)
+    O, D, o, d = camera_rays(res=14)
+    with dr.suspend_grad():
+        got = np.asarray(model.predict(grid, grid.sigma(), 0, O, D).shadow)
+    step = model.step_length(grid)
+    bias = model.config.shadow_bias_voxels * grid.voxel_size
+    want = reference_transmittance_shadow(grid.sigma_numpy().astype(np.float64), LIGHTS[name],
+                                          o, d, step, bias)
+    err = np.abs(got - want)
+    assert want.max() > 0.5 and np.mean(err) < 0.005 and np.percentile(err, 99) < 0.03, \
+        (np.mean(err), np.percentile(err, 99))
+
+
+def grid_raw(sigma, res):
+    return DensityGrid(BOUNDS, res).activation.raw_for(sigma).astype(np.float32)
+
+
+@pytest.mark.parametrize("test", ["transmittance", "depth"])
+@pytest.mark.parametrize("name", ["point", "directional", "spot"])
+def test_shadow_gradients(test, name):
+    """Finite differences of the predicted masks, receiver term included."""
+    import mitsuba as mi
+
+    res = 6
+    grid = DensityGrid(BOUNDS, res)
+    model = ShadowModel([LIGHTS[name]], [FLOOR], BOUNDS,
+                        ShadowConfig(test=test, beta=0.2, light_res_factor=3))
+    O, D, _, _ = camera_rays(res=16)
+    rng = np.random.default_rng(5)
+    target = mi.Float(rng.random(16 * 16).astype(np.float32))
+
+    def loss(raw):
+        grid.raw = raw
+        pred = model.predict(grid, grid.sigma(), 0, O, D)
+        return dr.sum(dr.square(pred.shadow - target))
+
+    raw0 = rng.normal(size=res**3) * 0.5 + 1.5
+    # The depth test's clip has kinks: a small step keeps the differences off them. The
+    # transmittance test is smooth, and a larger step keeps float32 round-off small.
+    grad = check_gradient(loss, raw0, eps=1e-2 if test == "depth" else 4e-2)
+    assert np.abs(grad).max() > 1e-4
+
+
+def test_empty_scene_predicts_the_lit_floor():
+    """No density: the floor is lit everywhere, rays that miss the floor see nothing."""
+    import mitsuba as mi
+
+    grid = DensityGrid(BOUNDS, 8, raw=np.full((8,) * 3, -40.0, np.float32))
+    model = ShadowModel([LIGHTS["point"]], [FLOOR], BOUNDS)
+    O, D, _, _ = camera_rays()
+    with dr.suspend_grad():
+        pred = model.predict(grid, grid.sigma(), 0, O, D)
+    assert np.abs(np.asarray(pred.shadow)).max() < 1e-3
+    assert np.abs(np.asarray(pred.opacity)).max() < 1e-3
