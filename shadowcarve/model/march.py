@@ -104,7 +104,7 @@ class CameraMarch(dr.CustomOp):
                 dt = _sample(seg, k * BLOCK + u, t)
                 cell, frac = locate(dr.fma(seg.direction, t, seg.origin), res)
                 values = _read(packed, cell, frac, res, self.channels)
-                decay = dr.exp(-values[0] * dt)
+                decay = dr.exp2(values[0] * (dt * -1.4426950408889634))
                 weight = trans * (1.0 - decay)
                 trans = trans * decay
                 depth = dr.fma(weight, t, depth)
