@@ -1,0 +1,1 @@
+"""``shadowcarve fit``: carving, coarse-to-fine optimisation, meshes, metrics, report."""

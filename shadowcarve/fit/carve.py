@@ -1,0 +1,203 @@
+"""Conservative shadow carving: remove only the space that lit evidence proves empty.
+
+In the spirit of Savarese et al. (2007). The hull ``H`` always contains the
+object, so "empty in H" implies "truly empty". It starts as the intersection,
+over lights, of the light's *shadow volume*: every object point's light ray goes
+on to the floor inside the object's cast shadow, so a voxel whose light ray
+reaches a floor point that some camera sees and no camera sees dark cannot be
+occupied. (A truly shadowed floor point is dark in every camera that sees it
+directly, and cameras that see it through the object see the object's dark side
+from the far side of the light; a floor point that no camera sees keeps its
+voxels.) Then each round:
+
+1. **Lit floor.** A pixel that is lit (mask 0) and whose camera ray reaches a
+   receiver through space H already proved empty sees that receiver point, lit:
+   the light path from it to the light is empty. Carve it.
+2. **Dark pixels.** A pixel in shadow sees a surface that is not lit. If the
+   first voxel of H along its ray has a light path that is free in H (hence truly
+   free), that voxel cannot be the surface it sees: carve it, and go on along the
+   ray until a voxel whose light path H blocks.
+
+Only pixels whose 3 x 3 neighbourhood agrees are used (no boundary pixels), and
+only training frames. Carving is on voxels, so at the object's boundary it can
+err by up to a voxel; the fit's allowed region is the hull dilated by one voxel.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import numpy as np
+from scipy import ndimage
+
+from ..elements import Bounds, Light, Receiver
+from ..model.grid import DensityGrid
+from ..model.lightmap import DeepShadowMap
+from ..model.rays import box_interval, receiver_hit
+from .frames import FrameSet
+
+#: Optical depth per voxel that stands for "occupied" when testing light paths.
+OPAQUE_PER_VOXEL = 30.0
+
+
+def _voxel(p_unit, res: int):
+    import mitsuba as mi
+
+    g = dr.clip(p_unit * res, 0.0, res - 1.0)
+    return (mi.UInt32(g.z) * res + mi.UInt32(g.y)) * res + mi.UInt32(g.x)
+
+
+def _light_paths(carved, origin, light: Light, bounds: Bounds, res: int, step: float, active):
+    """Mark every voxel on the segment from ``origin`` (world) to the light."""
+    import mitsuba as mi
+
+    from ..model.jit import point3, vector3
+
+    if light.type == "directional":
+        direction = dr.zeros(mi.Vector3f, dr.width(origin)) - vector3(light.direction)
+        length = mi.Float(dr.inf)
+    else:
+        diff = point3(light.position) - origin
+        length = dr.norm(diff)
+        direction = diff / dr.maximum(length, 1e-9)
+    t_in, t_out = box_interval(origin, direction, bounds)
+    t_in = dr.maximum(t_in, step)  # leave the receiver point's own voxel alone
+    t_out = dr.minimum(t_out, length)
+    lo, ext = point3(bounds.lo), vector3(np.asarray(bounds.hi) - np.asarray(bounds.lo))
+    n = mi.UInt32(dr.ceil(dr.maximum(t_out - t_in, 0.0) / step))
+
+    def body(k, t):
+        idx = _voxel((dr.fma(direction, t, origin) - lo) / ext, res)
+        dr.scatter(carved, 1.0, idx, active & (k < n))
+        return k + 1, t + step
+
+    max_n = int(dr.max(dr.select(active, n, 0))[0]) if dr.width(n) else 0
+    dr.while_loop((mi.UInt32(0), t_in + 0.5 * step), lambda k, t: k < max_n, body)
+
+
+def _camera_pass(occ, free, carved, origin, direction, dark, t_stop, bounds, res, step):
+    """March camera rays through the hull; carve dark pixels' free leading voxels.
+
+    Returns whether each ray meets the hull before ``t_stop``.
+    """
+    import mitsuba as mi
+
+    from ..model.jit import point3, vector3
+
+    t_in, t_out = box_interval(origin, direction, bounds)
+    t_out = dr.minimum(t_out, t_stop)
+    lo, ext = point3(bounds.lo), vector3(np.asarray(bounds.hi) - np.asarray(bounds.lo))
+    n = mi.UInt32(dr.ceil(dr.maximum(t_out - t_in, 0.0) / step))
+    max_n = int(dr.max(n)[0]) if dr.width(n) else 0
+
+    def body(k, t, met, carving):
+        inside = k < n
+        idx = _voxel((dr.fma(direction, t, origin) - lo) / ext, res)
+        occupied = inside & (dr.gather(mi.Float, occ, idx, inside) > 0.5)
+        lit_ok = dr.gather(mi.Float, free, idx, inside) > 0.5
+        carve = carving & occupied & lit_ok
+        dr.scatter(carved, 1.0, idx, carve)
+        carving &= ~(occupied & ~lit_ok)
+        return k + 1, t + step, met | occupied, carving
+
+    state = (mi.UInt32(0), t_in + 0.5 * step, dr.zeros(mi.Bool, dr.width(origin)), mi.Bool(dark))
+    _, _, met, _ = dr.while_loop(state, lambda k, *_: k < max_n, body)
+    return met
+
+
+def certain_pixels(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lit, dark) pixels whose 3 x 3 neighbourhood is uniformly lit or dark, bool (F, h, w)."""
+    dark = masks > 0.5
+    lo = ndimage.minimum_filter(dark, size=(1, 3, 3))
+    hi = ndimage.maximum_filter(dark, size=(1, 3, 3))
+    uniform_cover = ndimage.minimum_filter(np.abs(masks - 0.5), size=(1, 3, 3)) > 0.45
+    return (~hi) & uniform_cover, lo & uniform_cover
+
+
+def shadow_volume(frames: FrameSet, light_index: int, light: Light, receivers: list[Receiver],
+                  points, coverage) -> object:
+    """Which voxel centres lie in the light's shadow volume (mi.Bool per point).
+
+    Parameters
+    ----------
+    points : mi.Point3f
+        Voxel centres.
+    coverage : mi.Float
+        Working-resolution mask coverage of all frames, flattened (F * h * w).
+    """
+    import mitsuba as mi
+
+    from ..model.jit import point3, vector3
+
+    n = dr.width(points)
+    if light.type == "directional":
+        direction = dr.zeros(mi.Vector3f, n) + vector3(light.direction)
+    else:
+        direction = dr.normalize(points - point3(light.position))
+    t_floor, _ = receiver_hit(points, direction, receivers)  # onward from the voxel
+    on_floor = dr.isfinite(t_floor)
+    f = dr.fma(direction, dr.select(on_floor, t_floor, 0.0), points)
+    seen = dr.zeros(mi.Bool, n)
+    dark = dr.zeros(mi.Bool, n)
+    intr = frames.intrinsics
+    for frame in np.flatnonzero(frames.train & (frames.frame_light == light_index)):
+        w2c = np.linalg.inv(frames.cameras[frames.frame_camera[frame]])
+        q = mi.Matrix4f(w2c.astype(np.float32)) @ mi.Point4f(f.x, f.y, f.z, 1.0)
+        depth = -q.z
+        u = intr.cx + intr.fl_x * q.x / dr.maximum(depth, 1e-9)
+        v = intr.cy - intr.fl_y * q.y / dr.maximum(depth, 1e-9)
+        inside = on_floor & (depth > 0) & (u >= 0) & (u < intr.w) & (v >= 0) & (v < intr.h)
+        pix = mi.UInt32(dr.clip(v, 0, intr.h - 1)) * intr.w + mi.UInt32(dr.clip(u, 0, intr.w - 1))
+        cov = dr.gather(mi.Float, coverage, frame * frames.n_pixels + pix, inside)
+        seen |= inside
+        dark |= inside & (cov > 0.01)
+    return ~seen | dark
+
+
+def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], bounds: Bounds,
+          res: int, iterations: int, progress=None) -> np.ndarray:
+    """The carved hull: occupancy of ``res^3`` voxels over ``bounds``, bool [z, y, x]."""
+    import mitsuba as mi
+
+    grid = DensityGrid(bounds, res)
+    coverage = mi.Float(frames.masks.ravel())
+    inside = dr.full(mi.Bool, True, res**3)
+    for light_index in np.unique(frames.frame_light[frames.train]):
+        inside &= shadow_volume(frames, int(light_index), lights[light_index], receivers,
+                                grid.node_positions(), coverage)
+    occ = dr.select(inside, 1.0, 0.0)
+    step = grid.voxel_size / 2
+    origins, directions = frames.rays()
+    lit_px, dark_px = certain_pixels(frames.masks)
+    npx = frames.n_pixels
+    f32 = np.float32
+    maps = {l: DeepShadowMap(lights[l], bounds, 2 * res, step, receivers)
+            for l in np.unique(frames.frame_light)}
+    for _ in range(iterations):
+        before = float(dr.sum(occ)[0])
+        carved = dr.zeros(mi.Float, res**3)
+        sigma = occ * (OPAQUE_PER_VOXEL / grid.voxel_size)
+        for light_index, smap in maps.items():
+            smap.build(sigma, res)
+            free = dr.select(smap.visibility(grid.node_positions(), 1.5 * grid.voxel_size) > 0.5,
+                             1.0, 0.0)
+            sel = np.flatnonzero(frames.train & (frames.frame_light == light_index))
+            if len(sel) == 0:
+                continue
+            pix = (frames.frame_camera[sel, None] * npx + np.arange(npx)).ravel()
+            o = mi.Point3f(*origins[pix].T.astype(f32))
+            d = mi.Vector3f(*directions[pix].T.astype(f32))
+            t_recv, _ = receiver_hit(o, d, receivers)
+            dark = mi.Bool(dark_px[sel].ravel())
+            met = _camera_pass(occ, free, carved, o, d, dark, t_recv, bounds, res, step)
+            seen_lit_floor = mi.Bool(lit_px[sel].ravel()) & dr.isfinite(t_recv) & ~met
+            floor_points = dr.fma(d, dr.select(dr.isfinite(t_recv), t_recv, 0.0), o)
+            _light_paths(carved, floor_points, lights[light_index], bounds, res, step,
+                         seen_lit_floor)
+        occ = dr.select(carved > 0, 0.0, occ)
+        dr.eval(occ)
+        after = float(dr.sum(occ)[0])
+        if progress is not None:
+            progress(after / res**3)
+        if after == before:
+            break
+    return np.asarray(occ).reshape((res,) * 3) > 0.5

@@ -1,0 +1,199 @@
+"""Configuration of a fit: one small dataclass per stage of the pipeline, and presets.
+
+Precedence: command-line flags override a ``--config`` TOML file, which overrides
+the preset. The exact configuration used is written to ``RUN/config.toml``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import tomli_w
+
+from ..errors import ShadowcarveError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Which pixels the fit sees."""
+
+    image_size: int = 64
+    """Working image width in pixels (masks are box-filtered down to it; height keeps the aspect)."""
+    holdout_every: int = 10
+    """Every n-th camera (all its frames) is held out for evaluation; 0 holds out none."""
+
+
+@dataclass(frozen=True)
+class CarveConfig:
+    """Conservative shadow carving (baseline, bounds and the fit's allowed region)."""
+
+    resolution: int = 64
+    """Voxels per axis of the carving grid."""
+    iterations: int = 4
+    """Rounds of carving; each can expose more lit floor to the next."""
+    start_margin: float = 0.05
+    """Margin of the derived bounds around the carved hull, as a fraction of its extent."""
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of the coarse-to-fine schedule."""
+
+    resolution: int
+    """Grid nodes per axis."""
+    sigma_px: float
+    """Width of the signed-distance smoothing of the target masks, in working-image pixels."""
+    iterations: int
+    """Optimiser steps."""
+    lr: float
+    """Adam learning rate (raw units), decayed by ``lr_decay`` over the stage."""
+    samples_per_voxel: float = 2.0
+    """Camera and light samples per voxel length along a ray."""
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """Optimiser and batches."""
+
+    rays_per_batch: int = 8192
+    """Camera rays per step (in 8 x 8 pixel tiles from random training frames)."""
+    lr_decay: float = 0.3
+    """Learning-rate factor reached at the end of each stage (exponential decay)."""
+    beta1: float = 0.9
+    beta2: float = 0.99
+    init_opacity: float = 0.5
+    """Opacity per voxel of the initial density inside the carved hull (0 starts empty)."""
+
+
+@dataclass(frozen=True)
+class RegConfig:
+    """Regularisers, each weighted against the mean squared mask error."""
+
+    tv: float = 1e-3
+    """Total variation of the raw grid (smoothness)."""
+    binary: float = 1e-3
+    """Pushes every voxel's opacity toward 0 or 1: ``mean(alpha (1 - alpha))``."""
+    hull: bool = True
+    """Keep space that carving proved empty empty (the fit only acts inside the hull)."""
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Everything a fit needs."""
+
+    method: str = "fit"
+    """``fit`` (optimise) or ``carve`` (conservative carving only)."""
+    shadow_test: str = "transmittance"
+    """``transmittance`` or ``depth`` (the seed's test)."""
+    seed: int = 0
+    """Random seed of the batches and jitter."""
+    bounds: list | None = None
+    """Override the derived bounds: ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]``."""
+    data: DataConfig = field(default_factory=DataConfig)
+    carve: CarveConfig = field(default_factory=CarveConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    reg: RegConfig = field(default_factory=RegConfig)
+    stages: tuple[Stage, ...] = ()
+    """The coarse-to-fine schedule."""
+
+
+PRESETS: dict[str, FitConfig] = {
+    "quick": FitConfig(data=DataConfig(image_size=48), carve=CarveConfig(resolution=48),
+                       stages=(Stage(16, 3.0, 60, 0.1), Stage(32, 1.5, 80, 0.05))),
+    "default": FitConfig(stages=(Stage(16, 4.0, 100, 0.1), Stage(32, 2.0, 150, 0.05),
+                                 Stage(64, 1.0, 200, 0.03))),
+    "best": FitConfig(data=DataConfig(image_size=96), carve=CarveConfig(resolution=96),
+                      stages=(Stage(16, 6.0, 150, 0.1), Stage(32, 3.0, 200, 0.05),
+                              Stage(64, 1.5, 300, 0.03), Stage(96, 1.0, 300, 0.02))),
+}
+
+
+def _from_dict(cls, data: dict, where: str):
+    """Build a dataclass from a dict, rejecting unknown keys with a one-line error."""
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = set(data) - set(names)
+    if unknown:
+        raise ShadowcarveError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(names)}")
+    values = {}
+    for key, value in data.items():
+        sub = {"data": DataConfig, "carve": CarveConfig, "optim": OptimConfig,
+               "reg": RegConfig}.get(key) if cls is FitConfig else None
+        if sub is not None:
+            values[key] = _from_dict(sub, value, f"{where} [{key}]")
+        elif cls is FitConfig and key == "stages":
+            values[key] = tuple(_from_dict(Stage, s, f"{where} [[stages]]") for s in value)
+        else:
+            values[key] = value
+    return cls(**values)
+
+
+def merge(base: FitConfig, overrides: dict, where: str) -> FitConfig:
+    """``base`` with the (nested) keys of ``overrides`` replaced."""
+    merged = to_dict(base)
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = {**merged[key], **value}
+        else:
+            merged[key] = value
+    try:
+        return validate(_from_dict(FitConfig, merged, where))
+    except (TypeError, ValueError) as exc:
+        raise ShadowcarveError(f"{where}: {exc}") from None
+
+
+def validate(cfg: FitConfig) -> FitConfig:
+    if cfg.method not in ("fit", "carve"):
+        raise ValueError(f"method must be 'fit' or 'carve', not {cfg.method!r}")
+    if cfg.shadow_test not in ("transmittance", "depth"):
+        raise ValueError(f"shadow_test must be 'transmittance' or 'depth', not {cfg.shadow_test!r}")
+    if cfg.method == "fit" and not cfg.stages:
+        raise ValueError("a fit needs at least one stage")
+    for s in cfg.stages:
+        if s.resolution < 1 or s.iterations < 0 or s.sigma_px < 0 or s.lr <= 0:
+            raise ValueError(f"invalid stage {s}")
+    return cfg
+
+
+def to_dict(cfg) -> dict:
+    """Plain dict of a config (TOML-ready: no None values)."""
+    def clean(x):
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items() if v is not None}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        return x
+
+    return clean(dataclasses.asdict(cfg))
+
+
+def load_toml(path) -> dict:
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ShadowcarveError(f"config file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ShadowcarveError(f"{path}: {exc}") from None
+
+
+def save_toml(cfg: FitConfig, path) -> None:
+    Path(path).write_text(tomli_w.dumps(to_dict(cfg)))
+
+
+def resolve(preset: str, config_file=None, flags: dict | None = None) -> FitConfig:
+    """Preset, then the TOML file, then the flags."""
+    if preset not in PRESETS:
+        raise ShadowcarveError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+    cfg = PRESETS[preset]
+    if config_file is not None:
+        cfg = merge(cfg, load_toml(config_file), str(config_file))
+    if flags:
+        cfg = merge(cfg, flags, "command line")
+    return cfg

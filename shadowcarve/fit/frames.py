@@ -1,0 +1,115 @@
+"""The training and held-out frames of a dataset at the fit's working resolution."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from skimage.transform import resize
+
+from ..cameras import Intrinsics, pixel_rays
+from ..data.dataset import Dataset
+from ..errors import DatasetError
+
+
+@dataclass
+class FrameSet:
+    """Cameras, lights and masks of a dataset, resampled to the working resolution."""
+
+    intrinsics: Intrinsics
+    """Working-resolution intrinsics, shared by every frame."""
+    full_size: tuple[int, int]
+    """(w, h) of the dataset's masks."""
+    cameras: np.ndarray
+    """Camera-to-world matrices, shape (n_cameras, 4, 4)."""
+    frame_camera: np.ndarray
+    """Camera index of each frame, shape (F,)."""
+    frame_light: np.ndarray
+    """Light index of each frame, shape (F,)."""
+    full_masks: np.ndarray
+    """Binary masks at the dataset's resolution, bool (F, H, W)."""
+    masks: np.ndarray
+    """Shadow coverage per working pixel in [0, 1], float32 (F, h, w)."""
+    train: np.ndarray
+    """Training frames, bool (F,); the others are held out."""
+
+    @property
+    def n_pixels(self) -> int:
+        return self.intrinsics.w * self.intrinsics.h
+
+    def rays(self):
+        """World rays of every camera's working pixels: origins, directions (n_cameras * h * w, 3)."""
+        pairs = [pixel_rays(self.intrinsics, c2w) for c2w in self.cameras]
+        return np.concatenate([p[0] for p in pairs]), np.concatenate([p[1] for p in pairs])
+
+    def targets(self, sigma_px: float) -> np.ndarray:
+        """Masks smoothed by a signed distance transform of width ``sigma_px`` working pixels.
+
+        The target is ``1/2 + 1/2 tanh(d / sigma)`` with ``d`` the signed distance to
+        the mask's boundary (positive in shadow), computed on the full-resolution
+        binary mask and box-filtered to the working resolution; ``sigma_px = 0``
+        gives the plain coverage. Returns float32 (F, h, w).
+        """
+        if sigma_px <= 0:
+            return self.masks
+        scale = self.full_size[0] / self.intrinsics.w
+        out = np.empty_like(self.masks)
+        for i, mask in enumerate(self.full_masks):
+            smooth = 0.5 + 0.5 * np.tanh(signed_distance(mask) / (sigma_px * scale))
+            out[i] = downsample(smooth, self.masks.shape[1:])
+        return out
+
+
+def signed_distance(mask: np.ndarray) -> np.ndarray:
+    """Pixel distance to the mask boundary, positive inside (boundary pixels are +-0.5)."""
+    if mask.all():
+        return np.full(mask.shape, float(max(mask.shape)))
+    if not mask.any():
+        return np.full(mask.shape, -float(max(mask.shape)))
+    inside = ndimage.distance_transform_edt(mask)
+    outside = ndimage.distance_transform_edt(~mask)
+    return np.where(mask, inside - 0.5, 0.5 - outside)
+
+
+def downsample(image: np.ndarray, shape) -> np.ndarray:
+    """Area-average an image to ``shape`` (exact box filter for integer factors)."""
+    h, w = image.shape
+    if (h, w) == tuple(shape):
+        return image.astype(np.float32)
+    if h % shape[0] == 0 and w % shape[1] == 0:
+        fy, fx = h // shape[0], w // shape[1]
+        return image.reshape(shape[0], fy, shape[1], fx).mean(axis=(1, 3)).astype(np.float32)
+    return resize(image.astype(np.float32), shape, order=1, anti_aliasing=True).astype(np.float32)
+
+
+def load_frames(ds: Dataset, image_size: int, holdout_every: int) -> FrameSet:
+    """Read every mask of ``ds`` and set up the working resolution and the held-out split."""
+    sizes = {(f.intrinsics.w, f.intrinsics.h) for f in ds.frames}
+    if len(sizes) > 1:
+        raise DatasetError(f"{ds.root}: frames of different image sizes are not supported yet")
+    full = ds.frames[0].intrinsics
+    if len({f.intrinsics for f in ds.frames}) > 1:
+        raise DatasetError(f"{ds.root}: frames with different intrinsics are not supported yet")
+    w = min(int(image_size), full.w)
+    intr = full.scaled(w, max(1, round(w * full.h / full.w)))
+    # Frames of one physical camera share its rays.
+    keys = [f.camera_index if f.camera_index is not None else tuple(np.round(f.c2w, 9).ravel())
+            for f in ds.frames]
+    index = {k: i for i, k in enumerate(dict.fromkeys(keys))}
+    frame_camera = np.array([index[k] for k in keys])
+    cameras = np.stack([ds.frames[int(np.argmax(frame_camera == i))].c2w for i in range(len(index))])
+    full_masks = ds.masks()
+    if not full_masks.any():
+        raise DatasetError(f"{ds.root}: every mask is empty: there is no shadow to fit")
+    masks = np.stack([downsample(m.astype(np.float32), (intr.h, intr.w)) for m in full_masks])
+    # Hold out whole cameras; with a single camera, hold out whole lights instead.
+    unit = frame_camera if len(cameras) > 1 else np.array([f.light_index for f in ds.frames])
+    held = (unit % holdout_every == holdout_every // 2) if holdout_every > 0 \
+        else np.zeros(len(unit), bool)
+    if held.all():
+        held[:] = False
+    return FrameSet(intrinsics=intr, full_size=(full.w, full.h), cameras=cameras,
+                    frame_camera=frame_camera,
+                    frame_light=np.array([f.light_index for f in ds.frames]),
+                    full_masks=full_masks, masks=masks, train=~held)

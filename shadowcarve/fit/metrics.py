@@ -1,0 +1,110 @@
+"""Honest numbers: held-out mask agreement, and geometry against a ground-truth mesh.
+
+Volumetric IoU is measured on a regular lattice of points over the ground truth's
+bounding box (grown by 10 %); a point is inside a mesh when a ray from it crosses
+the mesh an odd number of times (Mitsuba's ray tracer does the counting), so the
+fit and the carving baseline are measured the same way, through their meshes.
+Chamfer distance is the mean of the two directed mean nearest-neighbour distances
+between surface samples, divided by the ground truth's bounding-box diagonal;
+the F-score uses a threshold of 1 % of that diagonal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+#: Lattice points per axis for volumetric IoU.
+IOU_LATTICE = 96
+#: Surface samples per mesh for Chamfer distance and F-score.
+SURFACE_SAMPLES = 100_000
+#: F-score threshold as a fraction of the ground truth's bounding-box diagonal.
+FSCORE_THRESHOLD = 0.01
+
+
+def inside_mesh(mesh: trimesh.Trimesh, points: np.ndarray, max_crossings: int = 64) -> np.ndarray:
+    """Whether each point is inside a closed mesh (ray-crossing parity), bool (N,)."""
+    import mitsuba as mi
+
+    if len(mesh.faces) == 0:
+        return np.zeros(len(points), bool)
+    shape = mi.Mesh("m", len(mesh.vertices), len(mesh.faces))
+    params = mi.traverse(shape)
+    params["vertex_positions"] = mi.Float(np.asarray(mesh.vertices, np.float32).ravel())
+    params["faces"] = mi.UInt32(np.asarray(mesh.faces, np.uint32).ravel())
+    params.update()
+    scene = mi.load_dict({"type": "scene", "mesh": shape})
+    # An irrational-ish direction avoids rays running exactly along edges or faces.
+    direction = np.array([0.5773, 0.5774, 0.5773])
+    direction /= np.linalg.norm(direction)
+    ray = mi.Ray3f(mi.Point3f(*points.T.astype(np.float32)),
+                   mi.Vector3f(*(float(x) for x in direction)))
+    count = dr.zeros(mi.UInt32, len(points))
+    active = dr.full(mi.Bool, True, len(points))
+    for _ in range(max_crossings):
+        si = scene.ray_intersect(ray, active)
+        active &= si.is_valid()
+        count += dr.select(active, 1, 0)
+        ray = si.spawn_ray(ray.d)
+        if dr.none(active):
+            break
+    return (np.asarray(count) % 2) == 1
+
+
+def lattice(gt: trimesh.Trimesh, n: int = IOU_LATTICE) -> np.ndarray:
+    """Regular lattice over the ground truth's box grown by 10 %, shape (n^3, 3)."""
+    lo, hi = gt.bounds
+    pad = 0.1 * (hi - lo)
+    axes = [np.linspace(lo[i] - pad[i], hi[i] + pad[i], n) for i in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+
+
+@dataclass(frozen=True)
+class GeometryMetrics:
+    """Geometry of a mesh against the ground truth."""
+
+    iou: float
+    """Volumetric intersection over union."""
+    chamfer: float
+    """Symmetric mean nearest-neighbour distance / ground-truth diagonal."""
+    fscore: float
+    """F-score at 1 % of the ground-truth diagonal."""
+
+    def to_json(self) -> dict:
+        return {"volumetric_iou": self.iou, "chamfer": self.chamfer, "fscore": self.fscore}
+
+
+def geometry(mesh: trimesh.Trimesh, gt: trimesh.Trimesh, gt_inside: np.ndarray | None = None,
+             seed: int = 0) -> GeometryMetrics:
+    """IoU, Chamfer and F-score of ``mesh`` against ``gt``."""
+    points = lattice(gt)
+    if gt_inside is None:
+        gt_inside = inside_mesh(gt, points)
+    ours = inside_mesh(mesh, points)
+    union = np.count_nonzero(ours | gt_inside)
+    iou = np.count_nonzero(ours & gt_inside) / union if union else 0.0
+    diagonal = float(np.linalg.norm(gt.bounds[1] - gt.bounds[0]))
+    if len(mesh.faces) == 0:
+        return GeometryMetrics(iou=float(iou), chamfer=float("inf"), fscore=0.0)
+    rng = np.random.default_rng(seed)
+    a = trimesh.sample.sample_surface(mesh, SURFACE_SAMPLES, seed=rng)[0]
+    b = trimesh.sample.sample_surface(gt, SURFACE_SAMPLES, seed=rng)[0]
+    d_ab = cKDTree(b).query(a)[0]
+    d_ba = cKDTree(a).query(b)[0]
+    chamfer = 0.5 * (d_ab.mean() + d_ba.mean()) / diagonal
+    tau = FSCORE_THRESHOLD * diagonal
+    precision, recall = np.mean(d_ab < tau), np.mean(d_ba < tau)
+    fscore = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+    return GeometryMetrics(iou=float(iou), chamfer=float(chamfer), fscore=float(fscore))
+
+
+def mask_metrics(pred: np.ndarray, target: np.ndarray) -> dict:
+    """Shadow-mask IoU and pixel error of predicted probabilities against binary masks."""
+    p = pred > 0.5
+    union = np.count_nonzero(p | target)
+    return {"mask_iou": float(np.count_nonzero(p & target) / union) if union else 1.0,
+            "pixel_error": float(np.mean(p != target))}
