@@ -114,8 +114,12 @@ def certain_pixels(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def shadow_volume(frames: FrameSet, light_index: int, light: Light, receivers: list[Receiver],
-                  points, coverage) -> object:
+                  points, coverage, dark_fraction: float = 0.0) -> object:
     """Which voxel centres lie in the light's shadow volume (mi.Bool per point).
+
+    A voxel is in it when its light ray goes on to a floor point that no camera
+    sees, or that more than ``dark_fraction`` of the cameras that see it see dark
+    (0: any one camera, the conservative choice).
 
     Parameters
     ----------
@@ -136,8 +140,8 @@ def shadow_volume(frames: FrameSet, light_index: int, light: Light, receivers: l
     t_floor, _ = receiver_hit(points, direction, receivers)  # onward from the voxel
     on_floor = dr.isfinite(t_floor)
     f = dr.fma(direction, dr.select(on_floor, t_floor, 0.0), points)
-    seen = dr.zeros(mi.Bool, n)
-    dark = dr.zeros(mi.Bool, n)
+    seen = dr.zeros(mi.Float, n)
+    dark = dr.zeros(mi.Float, n)
     intr = frames.intrinsics
     for frame in np.flatnonzero(frames.train & (frames.frame_light == light_index)):
         w2c = np.linalg.inv(frames.cameras[frames.frame_camera[frame]])
@@ -148,14 +152,18 @@ def shadow_volume(frames: FrameSet, light_index: int, light: Light, receivers: l
         inside = on_floor & (depth > 0) & (u >= 0) & (u < intr.w) & (v >= 0) & (v < intr.h)
         pix = mi.UInt32(dr.clip(v, 0, intr.h - 1)) * intr.w + mi.UInt32(dr.clip(u, 0, intr.w - 1))
         cov = dr.gather(mi.Float, coverage, frame * frames.n_pixels + pix, inside)
-        seen |= inside
-        dark |= inside & (cov > 0.01)
-    return ~seen | dark
+        seen += dr.select(inside, 1.0, 0.0)
+        dark += dr.select(inside & (cov > 0.01), 1.0, 0.0)
+    return (seen == 0) | (dark > dark_fraction * seen)
 
 
 def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], bounds: Bounds,
-          res: int, iterations: int, progress=None) -> np.ndarray:
-    """The carved hull: occupancy of ``res^3`` voxels over ``bounds``, bool [z, y, x]."""
+          res: int, iterations: int, progress=None, dark_fraction: float = 0.0) -> np.ndarray:
+    """The carved hull: occupancy of ``res^3`` voxels over ``bounds``, bool [z, y, x].
+
+    ``dark_fraction`` > 0 trades conservativeness for tightness in the initial
+    shadow volume (see :func:`shadow_volume`); it is used only to find bounds.
+    """
     import mitsuba as mi
 
     grid = DensityGrid(bounds, res)
@@ -163,7 +171,7 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
     inside = dr.full(mi.Bool, True, res**3)
     for light_index in np.unique(frames.frame_light[frames.train]):
         inside &= shadow_volume(frames, int(light_index), lights[light_index], receivers,
-                                grid.node_positions(), coverage)
+                                grid.node_positions(), coverage, dark_fraction)
     occ = dr.select(inside, 1.0, 0.0)
     step = grid.voxel_size / 2
     origins, directions = frames.rays()

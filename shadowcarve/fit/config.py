@@ -79,8 +79,10 @@ class RegConfig:
 
     tv: float = 1e-3
     """Total variation of the raw grid (smoothness)."""
-    binary: float = 1e-3
+    binary: float = 0.05
     """Pushes every voxel's opacity toward 0 or 1: ``mean(alpha (1 - alpha))``."""
+    sparsity: float = 0.0
+    """Prefers empty space: ``mean(alpha)`` (cavities are filled at mesh extraction)."""
     hull: bool = True
     """Keep space that carving proved empty empty (the fit only acts inside the hull)."""
 

@@ -130,17 +130,22 @@ class ShadowModel:
 
         t_recv, normal = receiver_hit(origin, direction, self.receivers)
         hit = dr.isfinite(t_recv)
-        seg = segments(origin, direction, self.bounds, t_recv, self.step_length(grid), jitter)
+        step = self.step_length(grid)
+        seg = segments(origin, direction, self.bounds, t_recv, step, jitter)
+        # No segment inside the box is longer than its diagonal: a bound known on the
+        # host, so the step needs no synchronisation (and can be frozen).
+        max_count = int(np.ceil(self.diagonal / step)) + 1
         smap = self.shadow_map(light_index, grid).build(sigma, grid.res)
         x_recv = dr.fma(direction, dr.select(hit, t_recv, 0.0), origin)
         if self.config.test == "transmittance":
             bias = self.config.shadow_bias_voxels * grid.voxel_size
             vis_nodes = smap.visibility(grid.node_positions(), bias)
-            trans, depth, visible = march(sigma, seg, grid.res, vis=vis_nodes)
+            trans, depth, visible = march(sigma, seg, grid.res, vis=vis_nodes,
+                                          max_count=max_count)
             v_recv = smap.visibility(x_recv) * self._facing(light_index, x_recv, normal, direction)
             shadow = (1.0 - trans) - visible + dr.select(hit, trans * (1.0 - v_recv), 0.0)
         else:
-            trans, depth, _ = march(sigma, seg, grid.res)
+            trans, depth, _ = march(sigma, seg, grid.res, max_count=max_count)
             _, t_box = box_interval(origin, direction, self.bounds)
             t_far = dr.select(hit, t_recv, dr.maximum(t_box, 0.0))
             x_mean = dr.fma(direction, depth + trans * t_far, origin)

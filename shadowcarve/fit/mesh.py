@@ -1,0 +1,64 @@
+"""Meshes from grids by marching cubes (scikit-image), in world coordinates.
+
+The density level is fixed by a rule, never picked per object: the surface is
+where one voxel length of density absorbs half of the light,
+``sigma * h = ln 2`` with ``h`` the grid's voxel size. Carved hulls (occupancy
+0/1) are cut at 0.5.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy import ndimage
+from skimage.measure import marching_cubes
+
+from ..elements import Bounds
+
+#: Optical depth of one voxel at the surface.
+SURFACE_OPTICAL_DEPTH = float(np.log(2.0))
+
+
+def density_level(voxel_size: float) -> float:
+    """Extinction at the surface for a grid with this voxel size."""
+    return SURFACE_OPTICAL_DEPTH / voxel_size
+
+
+def fill_cavities(volume: np.ndarray, level: float) -> np.ndarray:
+    """``volume`` with enclosed regions below ``level`` raised to just above it.
+
+    No shadow can see inside a closed surface, so a cavity there is an artefact
+    (of the sparsity prior, or of a start from empty space), not evidence.
+    """
+    solid = volume >= level
+    filled = ndimage.binary_fill_holes(solid)
+    out = volume.copy()
+    out[filled & ~solid] = 2.0 * level
+    return out
+
+
+def extract(volume: np.ndarray, bounds: Bounds, level: float,
+            fill: bool = True) -> trimesh.Trimesh:
+    """Marching cubes of a node grid ([z, y, x], texel centres) at ``level``, world coordinates.
+
+    The volume is padded with one layer below the level so the surface closes at
+    the box's faces; with ``fill``, enclosed cavities are filled first. An empty
+    result is an empty mesh, not an error.
+    """
+    if fill:
+        volume = fill_cavities(volume, level)
+    res = np.asarray(volume.shape)
+    padded = np.pad(volume.astype(np.float32), 1, mode="constant",
+                    constant_values=min(float(volume.min()), level) - 1.0)
+    if padded.max() <= level:
+        return trimesh.Trimesh()
+    verts, faces, _, _ = marching_cubes(padded, level=level)
+    # Padded index i (z, y, x) is node i - 1, at unit coordinate (i - 1 + 0.5) / res.
+    lo, ext = np.asarray(bounds.lo), np.asarray(bounds.hi) - np.asarray(bounds.lo)
+    zyx = (verts - 0.5) / res
+    world = lo + zyx[:, ::-1] * ext
+    # marching_cubes orients faces for increasing values; our inside has higher values.
+    mesh = trimesh.Trimesh(world, faces[:, ::-1], process=True)
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh

@@ -1,0 +1,216 @@
+"""The coarse-to-fine optimisation of the density grid.
+
+Each stage fits the grid at one resolution to the target masks smoothed with
+that stage's sigma, then the grid (and Adam's moments) are upsampled for the next.
+The schedule ties sigma to the resolution: the smoothing is never sharper than
+what the grid can represent at that stage (about a voxel's footprint), and the
+density is carried over, not relearned, so lowering sigma refines the shape
+instead of unlearning it (the failure of the seed's Fig. A.5, where sigma fell
+from 50 to 20 pixels at one resolution).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import drjit as dr
+import numpy as np
+from scipy import ndimage
+
+from ..elements import Bounds, Light, Receiver
+from ..model.grid import DensityGrid
+from ..model.shadow import ShadowConfig, ShadowModel
+from . import regularizers
+from .config import FitConfig, Stage
+from .frames import FrameSet
+from .optim import Adam
+
+TILE = 8
+#: Raw value of space outside the allowed region (density ~1e-13 per voxel).
+EMPTY_RAW = -30.0
+
+
+@dataclass
+class History:
+    """What happened, for metrics.jsonl and the plots."""
+
+    steps: list = field(default_factory=list)
+    """Dicts: stage, step, loss, mask_loss, time (seconds since start)."""
+    evals: list = field(default_factory=list)
+    """Dicts: stage, step, time and evaluation numbers (held-out IoU, ...)."""
+    stage_times: list = field(default_factory=list)
+    """Wall time of each finished stage, seconds."""
+
+
+class Trainer:
+    """Fits a :class:`DensityGrid` to a :class:`FrameSet`.
+
+    Parameters
+    ----------
+    frames, lights, receivers, bounds
+        The data and the reconstruction box.
+    cfg
+        The fit configuration.
+    hull : numpy.ndarray, optional
+        Carved hull (bool [z, y, x]) over ``bounds``: the start density and, with
+        ``cfg.reg.hull``, the region the fit may fill.
+    evaluate : callable, optional
+        ``evaluate(grid) -> dict`` called at the end of every stage (anytime curves).
+    """
+
+    def __init__(self, frames: FrameSet, lights: list[Light], receivers: list[Receiver],
+                 bounds: Bounds, cfg: FitConfig, hull: np.ndarray | None = None,
+                 evaluate=None):
+        import mitsuba as mi
+
+        self.frames, self.lights, self.receivers, self.bounds = frames, lights, receivers, bounds
+        self.cfg, self.hull, self.evaluate = cfg, hull, evaluate
+        origins, directions = frames.rays()
+        f32 = np.float32
+        self.origins = mi.Point3f(*origins.T.astype(f32))
+        self.directions = mi.Vector3f(*directions.T.astype(f32))
+        self.train_lights = [int(i) for i in np.unique(frames.frame_light[frames.train])]
+        self.history = History()
+        self.grid: DensityGrid | None = None
+        self.adam: Adam | None = None
+        self.stages_done = 0
+        self._start = time.perf_counter()
+
+    # -- set-up -----------------------------------------------------------------------
+
+    def allowed(self, res: int) -> np.ndarray | None:
+        """The hull (dilated by one voxel) resampled to ``res``, float [z, y, x], or None."""
+        if self.hull is None or not self.cfg.reg.hull:
+            return None
+        hull = ndimage.binary_dilation(self.hull, iterations=1).astype(np.float32)
+        zoom = res / hull.shape[0]
+        return (ndimage.zoom(hull, zoom, order=1, grid_mode=True, mode="nearest") > 0.01) \
+            .astype(np.float32)
+
+    def initial_grid(self, stage: Stage) -> DensityGrid:
+        grid = DensityGrid(self.bounds, stage.resolution)
+        opacity = self.cfg.optim.init_opacity
+        if self.hull is not None and opacity > 0:
+            inside = self.allowed(stage.resolution) if self.cfg.reg.hull else \
+                (ndimage.zoom(self.hull.astype(np.float32), stage.resolution / self.hull.shape[0],
+                              order=1, grid_mode=True, mode="nearest") > 0.5)
+            sigma = -np.log1p(-opacity) / grid.voxel_size
+            raw = np.where(inside > 0.5, grid.activation.raw_for(np.array(sigma)), EMPTY_RAW)
+            grid = DensityGrid(self.bounds, stage.resolution, raw.astype(np.float32),
+                               grid.activation)
+        return grid
+
+    # -- one step -------------------------------------------------------------------
+
+    def batch(self, rng: np.random.Generator, light: int, n_rays: int):
+        """Ray and target indices of ``n_rays`` rays in 8 x 8 tiles of training frames lit by ``light``."""
+        fr = self.frames
+        w, h = fr.intrinsics.w, fr.intrinsics.h
+        tw, th = min(TILE, w), min(TILE, h)
+        choices = np.flatnonzero(fr.train & (fr.frame_light == light))
+        n_tiles = max(1, n_rays // (tw * th))
+        frame = rng.choice(choices, n_tiles)
+        x0, y0 = rng.integers(0, w - tw + 1, n_tiles), rng.integers(0, h - th + 1, n_tiles)
+        dy, dx = np.meshgrid(np.arange(th), np.arange(tw), indexing="ij")
+        pixel = ((y0[:, None] + dy.ravel()) * w + x0[:, None] + dx.ravel()).ravel()
+        frame = np.repeat(frame, tw * th)
+        return fr.frame_camera[frame] * fr.n_pixels + pixel, frame * fr.n_pixels + pixel
+
+    def step(self, model: ShadowModel, targets, allowed, rng, light: int, lr: float) -> dict:
+        import mitsuba as mi
+
+        ray_idx, tgt_idx = self.batch(rng, light, self.cfg.optim.rays_per_batch)
+        ray_idx, tgt_idx = mi.UInt32(ray_idx.astype(np.uint32)), mi.UInt32(tgt_idx.astype(np.uint32))
+        origin = dr.gather(mi.Point3f, self.origins, ray_idx)
+        direction = dr.gather(mi.Vector3f, self.directions, ray_idx)
+        target = dr.gather(mi.Float, targets, tgt_idx)
+        jitter = mi.Float(rng.random(dr.width(ray_idx)).astype(np.float32))
+        grid = self.grid
+        dr.enable_grad(grid.raw)
+        sigma = grid.sigma()
+        pred = model.predict(grid, sigma, light, origin, direction, jitter)
+        mask_loss = dr.mean(dr.square(pred.shadow - target))
+        loss = mask_loss
+        reg = self.cfg.reg
+        if reg.tv > 0:
+            loss += reg.tv * regularizers.total_variation(grid.raw, grid.res)
+        if reg.binary > 0:
+            loss += reg.binary * regularizers.binary(sigma, grid.voxel_size)
+        if reg.sparsity > 0:
+            loss += reg.sparsity * regularizers.sparsity(sigma, grid.voxel_size)
+        dr.backward(loss)
+        grad = dr.grad(grid.raw)
+        if allowed is not None:
+            grad *= allowed
+        grid.raw = self.adam.step(grid.raw, grad, lr)
+        return {"loss": float(loss[0]), "mask_loss": float(mask_loss[0])}
+
+    # -- stages -----------------------------------------------------------------------
+
+    def start_stage(self, k: int) -> None:
+        stage = self.cfg.stages[k]
+        if self.grid is None:
+            self.grid = self.initial_grid(stage)
+            self.adam = Adam(stage.resolution**3, self.cfg.optim.beta1, self.cfg.optim.beta2)
+        elif self.grid.res != stage.resolution:
+            self.adam = self.adam.resampled(self.grid.res, stage.resolution)
+            self.grid = self.grid.upsampled(stage.resolution)
+
+    def run_stage(self, k: int, on_step=None) -> None:
+        import mitsuba as mi
+
+        stage = self.cfg.stages[k]
+        self.start_stage(k)
+        stage_start = time.perf_counter()
+        rng = np.random.default_rng([self.cfg.seed, k])
+        model = ShadowModel(self.lights, self.receivers, self.bounds,
+                            ShadowConfig(test=self.cfg.shadow_test,
+                                         samples_per_voxel=stage.samples_per_voxel))
+        targets = mi.Float(self.frames.targets(stage.sigma_px).ravel())
+        allowed = self.allowed(stage.resolution)
+        allowed = None if allowed is None else mi.Float(allowed.ravel())
+        if allowed is not None:  # space proved empty stays empty
+            self.grid.raw = dr.select(allowed > 0, self.grid.raw, EMPTY_RAW)
+        for i in range(stage.iterations):
+            lr = stage.lr * self.cfg.optim.lr_decay ** (i / max(stage.iterations, 1))
+            light = self.train_lights[i % len(self.train_lights)]
+            record = self.step(model, targets, allowed, rng, light, lr)
+            record.update(stage=k, step=i, time=time.perf_counter() - self._start)
+            self.history.steps.append(record)
+            if on_step is not None:
+                on_step(k, i, record)
+        self.history.stage_times.append(time.perf_counter() - stage_start)
+        self.stages_done = k + 1
+        if self.evaluate is not None:
+            numbers = self.evaluate(self.grid)
+            self.history.evals.append({"stage": k, "step": stage.iterations,
+                                       "time": time.perf_counter() - self._start, **numbers})
+
+    # -- checkpoints ------------------------------------------------------------------
+
+    def save(self, path: Path) -> None:
+        """Write a checkpoint atomically (a reader never sees half of one)."""
+        path = Path(path)
+        fd, tmp = tempfile.mkstemp(suffix=".npz", dir=path.parent)
+        os.close(fd)
+        adam = self.adam.state()
+        np.savez(tmp, raw=np.asarray(self.grid.raw), res=self.grid.res, m=adam["m"], v=adam["v"],
+                 t=adam["t"], stages_done=self.stages_done,
+                 history=json.dumps(self.history.__dict__))
+        os.replace(tmp, path)
+
+    def load(self, path: Path) -> None:
+        data = np.load(path)
+        res = int(data["res"])
+        self.grid = DensityGrid(self.bounds, res, np.asarray(data["raw"]).reshape((res,) * 3))
+        self.adam = Adam.from_state({"m": data["m"], "v": data["v"], "t": data["t"]},
+                                    self.cfg.optim.beta1, self.cfg.optim.beta2)
+        self.stages_done = int(data["stages_done"])
+        self.history = History(**json.loads(str(data["history"])))
+        self._start = time.perf_counter() - (self.history.steps[-1]["time"]
+                                             if self.history.steps else 0.0)
