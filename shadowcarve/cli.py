@@ -38,6 +38,60 @@ def cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fit(args: argparse.Namespace) -> int:
+    """Reconstruct a density grid and a mesh from shadow masks."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, \
+        TimeRemainingColumn
+
+    from .fit.config import resolve
+    from .fit.pipeline import run_fit
+
+    flags: dict = {}
+    if args.method:
+        flags["method"] = args.method
+    if args.shadow_test:
+        flags["shadow_test"] = args.shadow_test
+    if args.seed is not None:
+        flags["seed"] = args.seed
+    cfg = resolve(args.preset, args.config, flags)
+    out = Path(args.out) if args.out else _fresh_run_dir(Path(args.input))
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(),
+               TextColumn("{task.completed}/{task.total}"), TextColumn("loss {task.fields[loss]}"),
+               TimeElapsedColumn(), TimeRemainingColumn())
+    with Progress(*columns) as bar:
+        tasks = {}
+
+        def on_stage(k, stage):
+            tasks[k] = bar.add_task(f"stage {k + 1}/{len(cfg.stages)} {stage.resolution}³ "
+                                    f"σ={stage.sigma_px:g}px", total=stage.iterations, loss="-")
+
+        def on_step(k, i, record):
+            if i % 5 == 0 or i + 1 == cfg.stages[k].iterations:
+                bar.update(tasks[k], completed=i + 1, loss=f"{record['mask_loss']:.4f}")
+
+        try:
+            metrics = run_fit(args.input, out, cfg, resume=args.resume, on_stage=on_stage,
+                              on_step=on_step)
+        except KeyboardInterrupt:
+            bar.stop()
+            print(f"shadowcarve: interrupted; {out} holds the last finished stage "
+                  f"(continue with --resume --out {out})", file=sys.stderr)
+            return 130
+    summary = metrics.get("fit", metrics["carve"])
+    shown = ", ".join(f"{k} {v:.3f}" for k, v in summary.items())
+    print(f"wrote {out}/report.md in {metrics['time']['total_s']:.1f} s: {shown}")
+    return 0
+
+
+def _fresh_run_dir(source: Path) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    base = Path("runs") / f"{source.stem}-{stamp}"
+    out, n = base, 1
+    while out.exists():
+        out, n = Path(f"{base}-{n}"), n + 1
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="shadowcarve", description="3D shape from binary shadow masks.")
@@ -55,6 +109,21 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--resolution", type=int,
                        help="image width in pixels; height keeps the aspect ratio")
     synth.set_defaults(func=cmd_synth)
+
+    fit = sub.add_parser("fit", help="reconstruct shape from a scene's or a dataset's shadow masks",
+                         description="Fit a density grid to shadow masks (a scene is synthesised "
+                         "into data/NAME first, once), extract a mesh, report metrics.")
+    fit.add_argument("input", help="scene file (.xml) or dataset folder (transforms.json)")
+    fit.add_argument("--out", help="run folder (default: a fresh folder under runs/)")
+    fit.add_argument("--preset", default="default", choices=("quick", "default", "best"))
+    fit.add_argument("--config", help="TOML file overriding the preset (see docs/fit.md)")
+    fit.add_argument("--resume", action="store_true",
+                     help="continue an interrupted run in --out from its last finished stage")
+    fit.add_argument("--method", choices=("fit", "carve"), help="optimise, or carve only")
+    fit.add_argument("--shadow-test", choices=("depth", "transmittance"),
+                     help="the forward model's shadow test (default transmittance)")
+    fit.add_argument("--seed", type=int, help="random seed of batches and jitter")
+    fit.set_defaults(func=cmd_fit)
     return parser
 
 
@@ -62,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if getattr(args, "resume", False) and not args.out:
+        parser.error("--resume needs --out (the run folder to continue)")
     for name in ("views", "resolution"):
         value = getattr(args, name, None)
         if value is not None and value < 1:

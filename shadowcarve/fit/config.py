@@ -65,11 +65,11 @@ class OptimConfig:
 
     rays_per_batch: int = 8192
     """Camera rays per step (in 8 x 8 pixel tiles from random training frames)."""
-    lr_decay: float = 0.3
+    lr_decay: float = 0.5
     """Learning-rate factor reached at the end of each stage (exponential decay)."""
     beta1: float = 0.9
     beta2: float = 0.99
-    init_opacity: float = 0.5
+    init_opacity: float = 0.9
     """Opacity per voxel of the initial density inside the carved hull (0 starts empty)."""
 
 
@@ -98,7 +98,10 @@ class FitConfig:
     seed: int = 0
     """Random seed of the batches and jitter."""
     bounds: list | None = None
-    """Override the derived bounds: ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]``."""
+    """Explicit bounds ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]`` (overrides ``bounds_from``)."""
+    bounds_from: str = "auto"
+    """``carve``: the box of a carved hull grown from the region the cameras see;
+    ``dataset``: the dataset's ``bounds``; ``auto``: the dataset's if it has them, else carve."""
     data: DataConfig = field(default_factory=DataConfig)
     carve: CarveConfig = field(default_factory=CarveConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
@@ -108,13 +111,14 @@ class FitConfig:
 
 
 PRESETS: dict[str, FitConfig] = {
-    "quick": FitConfig(data=DataConfig(image_size=48), carve=CarveConfig(resolution=48),
-                       stages=(Stage(16, 3.0, 60, 0.1), Stage(32, 1.5, 80, 0.05))),
-    "default": FitConfig(stages=(Stage(16, 4.0, 100, 0.1), Stage(32, 2.0, 150, 0.05),
-                                 Stage(64, 1.0, 200, 0.03))),
-    "best": FitConfig(data=DataConfig(image_size=96), carve=CarveConfig(resolution=96),
-                      stages=(Stage(16, 6.0, 150, 0.1), Stage(32, 3.0, 200, 0.05),
-                              Stage(64, 1.5, 300, 0.03), Stage(96, 1.0, 300, 0.02))),
+    "quick": FitConfig(data=DataConfig(image_size=48), carve=CarveConfig(resolution=32),
+                       stages=(Stage(16, 2.0, 80, 0.3), Stage(32, 1.0, 80, 0.2))),
+    "default": FitConfig(stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 200, 0.2),
+                                 Stage(64, 1.0, 150, 0.1))),
+    "best": FitConfig(data=DataConfig(image_size=96), carve=CarveConfig(resolution=64),
+                      optim=OptimConfig(rays_per_batch=16384),
+                      stages=(Stage(16, 4.0, 200, 0.3), Stage(32, 2.0, 300, 0.2),
+                              Stage(64, 1.5, 300, 0.1), Stage(96, 1.0, 200, 0.05))),
 }
 
 
@@ -156,6 +160,8 @@ def validate(cfg: FitConfig) -> FitConfig:
         raise ValueError(f"method must be 'fit' or 'carve', not {cfg.method!r}")
     if cfg.shadow_test not in ("transmittance", "depth"):
         raise ValueError(f"shadow_test must be 'transmittance' or 'depth', not {cfg.shadow_test!r}")
+    if cfg.bounds_from not in ("auto", "dataset", "carve"):
+        raise ValueError(f"bounds_from must be auto, dataset or carve, not {cfg.bounds_from!r}")
     if cfg.method == "fit" and not cfg.stages:
         raise ValueError("a fit needs at least one stage")
     for s in cfg.stages:

@@ -1,0 +1,223 @@
+"""A whole fit, from a scene or a dataset folder to a run folder.
+
+Steps: resolve the input (a scene is synthesised once into ``data/NAME`` and
+reused while the scene files are unchanged), read and check the dataset, find
+the bounds, carve (the baseline and the fit's start), fit stage by stage with a
+checkpoint after each, then write the mesh, the grid, the metrics, the plots and
+``report.md``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import resource
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from ..data.dataset import Dataset, load_dataset
+from ..elements import Bounds
+from ..errors import DatasetError, ShadowcarveError
+from ..model.grid import DensityGrid
+from ..model.shadow import ShadowConfig, ShadowModel
+from ..scene.meshes import write_mesh_atomic
+from . import report
+from .carve import OPAQUE_PER_VOXEL, carve
+from .config import FitConfig, save_toml, to_dict
+from .evaluate import heldout_metrics, predict_frame
+from .frames import FrameSet, load_frames
+from .mesh import density_level, extract
+from .metrics import geometry, inside_mesh, lattice
+from .region import hull_bounds, start_region
+from .trainer import Trainer
+
+CHECKPOINT = "checkpoint.npz"
+
+
+def scene_hash(scene: Path) -> str:
+    """Hash of a scene file and its sidecar (what synthesis depends on)."""
+    h = hashlib.sha256(scene.read_bytes())
+    sidecar = scene.with_suffix(".toml")
+    if sidecar.is_file():
+        h.update(sidecar.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def resolve_dataset(source: Path, data_root: Path = Path("data"), progress=None) -> Path:
+    """The dataset folder for ``source``: itself, or a cached synthesis of a scene file."""
+    if source.is_dir():
+        return source
+    if source.suffix.lower() != ".xml":
+        raise ShadowcarveError(f"{source} is neither a dataset folder nor a scene (.xml) file")
+    if not source.is_file():
+        raise ShadowcarveError(f"scene file {source} does not exist")
+    out = data_root / source.stem
+    stamp = out / ".scene_hash"
+    digest = scene_hash(source)
+    if stamp.is_file() and stamp.read_text() == digest and (out / "transforms.json").is_file():
+        return out
+    from ..scene.loader import load_scene
+    from ..synth.synthesize import synthesize
+
+    scene = load_scene(source)
+    synthesize(scene, out, progress=progress)
+    stamp.write_text(digest)
+    return out
+
+
+@dataclass
+class RunContext:
+    """What the stages of a run share."""
+
+    out: Path
+    dataset: Dataset
+    frames: FrameSet
+    cfg: FitConfig
+    bounds: Bounds
+    bounds_from: str
+    gt: trimesh.Trimesh | None
+
+
+def choose_bounds(ds: Dataset, frames: FrameSet, cfg: FitConfig) -> tuple[Bounds, str]:
+    """Explicit bounds, the dataset's, or the box of a carved hull (see ``FitConfig.bounds_from``)."""
+    if cfg.bounds is not None:
+        return Bounds.from_json(cfg.bounds), "config"
+    if cfg.bounds_from == "dataset" or (cfg.bounds_from == "auto" and ds.bounds is not None):
+        if ds.bounds is None:
+            raise DatasetError(f"{ds.root}: bounds_from = 'dataset' but the dataset has no bounds")
+        return ds.bounds, "dataset"
+    region = start_region(frames, ds.receivers)
+    rough = carve(frames, ds.lights, ds.receivers, region, 32, 20)
+    return hull_bounds(rough, region, cfg.carve.start_margin), "carve"
+
+
+def hull_grid(hull: np.ndarray, bounds: Bounds) -> DensityGrid:
+    """A density grid that is opaque inside a carved hull (to predict its masks)."""
+    grid = DensityGrid(bounds, hull.shape[0])
+    sigma = np.where(hull, OPAQUE_PER_VOXEL / grid.voxel_size, 0.0)
+    return DensityGrid(bounds, hull.shape[0], grid.activation.raw_for(sigma).astype(np.float32),
+                       grid.activation)
+
+
+class Evaluator:
+    """Held-out mask metrics and, with a ground truth, geometry metrics of a grid."""
+
+    def __init__(self, ctx: RunContext):
+        self.ctx = ctx
+        self.heldout = [int(i) for i in np.flatnonzero(~ctx.frames.train)]
+        self.gt_inside = inside_mesh(ctx.gt, lattice(ctx.gt)) if ctx.gt is not None else None
+
+    def model(self) -> ShadowModel:
+        ds = self.ctx.dataset
+        return ShadowModel(ds.lights, ds.receivers, self.ctx.bounds,
+                           ShadowConfig(test=self.ctx.cfg.shadow_test))
+
+    def numbers(self, grid: DensityGrid, mesh: trimesh.Trimesh) -> dict:
+        out = heldout_metrics(self.model(), grid, self.ctx.dataset, self.heldout)
+        if self.ctx.gt is not None:
+            out.update(geometry(mesh, self.ctx.gt, self.gt_inside).to_json())
+        return out
+
+    def __call__(self, grid: DensityGrid) -> dict:
+        """Anytime evaluation at the end of a stage."""
+        return self.numbers(grid, grid_mesh(grid))
+
+
+def grid_mesh(grid: DensityGrid) -> trimesh.Trimesh:
+    return extract(grid.sigma_numpy(), grid.bounds, density_level(grid.voxel_size))
+
+
+def write_jsonl(path: Path, trainer: Trainer) -> None:
+    with open(path, "w") as fh:
+        for rec in trainer.history.steps:
+            fh.write(json.dumps({"kind": "step", **rec}) + "\n")
+        for rec in trainer.history.evals:
+            fh.write(json.dumps({"kind": "eval", **rec}) + "\n")
+
+
+def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("data"),
+            on_stage=None, on_step=None) -> dict:
+    """Run a whole fit and return its metrics (also written to ``out/metrics.json``).
+
+    ``on_stage(k, stage)`` and ``on_step(k, i, record)`` report progress.
+    """
+    start = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if resume and not (out / "config.toml").is_file():
+        raise ShadowcarveError(f"--resume: {out} has no run to resume (no config.toml)")
+    save_toml(cfg, out / "config.toml")
+    root = resolve_dataset(Path(source), Path(data_root))
+    ds = load_dataset(root)
+    frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every)
+    bounds, bounds_from = choose_bounds(ds, frames, cfg)
+    gt = trimesh.load(root / ds.gt_mesh_path, force="mesh") if ds.gt_mesh_path else None
+    ctx = RunContext(out, ds, frames, cfg, bounds, bounds_from, gt)
+    evaluator = Evaluator(ctx)
+
+    t_carve = time.perf_counter()
+    hull = carve(frames, ds.lights, ds.receivers, bounds, cfg.carve.resolution,
+                 cfg.carve.iterations)
+    carve_s = time.perf_counter() - t_carve
+    carve_mesh = extract(hull.astype(np.float32), bounds, 0.5)
+    write_mesh_atomic(carve_mesh, out / "carve_mesh.ply")
+    carve_grid = hull_grid(hull, bounds)
+    metrics = {"input": str(source), "dataset": str(root), "method": cfg.method,
+               "bounds": bounds.to_json(), "bounds_from": bounds_from,
+               "carve": evaluator.numbers(carve_grid, carve_mesh)}
+
+    if cfg.method == "carve":
+        grid, mesh, trainer = carve_grid, carve_mesh, None
+    else:
+        trainer = Trainer(frames, ds.lights, ds.receivers, bounds, cfg, hull, evaluate=evaluator)
+        if resume and (out / CHECKPOINT).is_file():
+            trainer.load(out / CHECKPOINT)
+        for k in range(trainer.stages_done, len(cfg.stages)):
+            if on_stage is not None:
+                on_stage(k, cfg.stages[k])
+            trainer.run_stage(k, on_step)
+            trainer.save(out / CHECKPOINT)
+            write_jsonl(out / "metrics.jsonl", trainer)
+        grid = trainer.grid
+        mesh = grid_mesh(grid)
+        metrics["fit"] = evaluator.numbers(grid, mesh)
+
+    finish_outputs(ctx, evaluator.model(), grid, mesh, carve_grid, carve_mesh, trainer)
+    stages_s = trainer.history.stage_times if trainer else []
+    metrics["time"] = {"total_s": time.perf_counter() - start, "carve_s": carve_s,
+                       "stages_s": stages_s}
+    metrics["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    metrics["density_level"] = density_level(grid.voxel_size) if cfg.method == "fit" else 0.5
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    images = [name for name in ("loss.png", "masks.png", "meshes.png") if (out / name).is_file()]
+    report.write_report(out / "report.md", metrics, (out / "config.toml").read_text(), images)
+    return metrics
+
+
+def finish_outputs(ctx: RunContext, model: ShadowModel, grid, mesh, carve_grid, carve_mesh,
+                   trainer) -> None:
+    """mesh.ply, density.npz, density.vol, plots and renders."""
+    out = ctx.out
+    write_mesh_atomic(mesh, out / "mesh.ply")
+    np.savez(out / "density.npz", sigma=grid.sigma_numpy(), raw=np.asarray(grid.raw),
+             bounds=np.asarray(ctx.bounds.to_json()), resolution=grid.res,
+             density_level=density_level(grid.voxel_size))
+    grid.write_vol(out / "density.vol")
+    if trainer is not None:
+        report.plot_history(trainer.history, out / "loss.png")
+    rows = []
+    for i in [int(i) for i in np.flatnonzero(~ctx.frames.train)][:4]:
+        rows.append((f"frame {i}", [ctx.dataset.mask(i).astype(float),
+                                    predict_frame(model, grid, ctx.dataset, i),
+                                    predict_frame(model, carve_grid, ctx.dataset, i)]))
+    if rows:
+        report.mask_panel(rows, ["target", "fit" if trainer else "carve", "carving"],
+                          out / "masks.png")
+    meshes = [("ground truth", ctx.gt)] if ctx.gt is not None else []
+    meshes += [("fit", mesh)] if trainer else []
+    meshes += [("carving", carve_mesh)]
+    report.render_meshes(meshes, out / "meshes.png")

@@ -1,0 +1,108 @@
+"""Plots, mesh renders and ``report.md`` of a run folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+
+def plot_history(history, path: Path) -> None:
+    """Mask loss over steps and the evaluation numbers at the end of each stage."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
+    steps = history.steps
+    if steps:
+        a.plot([s["time"] for s in steps], [s["mask_loss"] for s in steps], lw=0.8)
+        a.set_yscale("log")
+    a.set_xlabel("wall time (s)")
+    a.set_ylabel("mask MSE (training batch)")
+    for key, style in (("mask_iou", "o-"), ("volumetric_iou", "s-")):
+        pts = [(e["time"], e[key]) for e in history.evals if key in e]
+        if pts:
+            b.plot(*zip(*pts), style, label=key.replace("_", " "))
+    b.set_xlabel("wall time (s)")
+    b.set_ylim(0, 1)
+    b.legend()
+    b.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def mask_panel(rows: list[tuple[str, list[np.ndarray]]], titles: list[str], path: Path) -> None:
+    """A grid of images: one row per held-out frame (target, fit, carving)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(rows), len(titles), figsize=(2.4 * len(titles), 2.4 * len(rows)),
+                             squeeze=False)
+    for r, (label, images) in enumerate(rows):
+        for c, img in enumerate(images):
+            axes[r, c].imshow(img, cmap="gray", vmin=0, vmax=1)
+            axes[r, c].set_xticks([])
+            axes[r, c].set_yticks([])
+            if r == 0:
+                axes[r, c].set_title(titles[c], fontsize=9)
+        axes[r, 0].set_ylabel(label, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def render_meshes(meshes: list[tuple[str, trimesh.Trimesh]], path: Path) -> None:
+    """pyvista off-screen renders of meshes side by side (same camera)."""
+    import pyvista as pv
+    import vtk
+
+    vtk.vtkLogger.SetStderrVerbosity(vtk.vtkLogger.VERBOSITY_OFF)
+    plotter = pv.Plotter(off_screen=True, shape=(1, len(meshes)), window_size=(320 * len(meshes), 320))
+    bounds = [m.bounds for _, m in meshes if len(m.faces)]
+    lo = np.min([b[0] for b in bounds], 0) if bounds else np.zeros(3)
+    hi = np.max([b[1] for b in bounds], 0) if bounds else np.ones(3)
+    centre, size = (lo + hi) / 2, float(np.max(hi - lo))
+    for i, (title, mesh) in enumerate(meshes):
+        plotter.subplot(0, i)
+        if len(mesh.faces):
+            faces = np.hstack([np.full((len(mesh.faces), 1), 3), mesh.faces]).ravel()
+            plotter.add_mesh(pv.PolyData(np.asarray(mesh.vertices), faces), color="tan",
+                             smooth_shading=True)
+        plotter.add_text(title, font_size=10)
+        plotter.camera_position = [tuple(centre + size * np.array([1.2, 0.9, 1.6])),
+                                   tuple(centre), (0, 1, 0)]
+    plotter.screenshot(str(path))
+    plotter.close()
+
+
+def _fmt(x) -> str:
+    return f"{x:.3f}" if isinstance(x, float) else str(x)
+
+
+def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) -> None:
+    """``report.md``: the metrics table, the timings and the figures."""
+    lines = [f"# shadowcarve fit: {metrics.get('input', '')}", ""]
+    rows = [("held-out mask IoU", "mask_iou"), ("held-out pixel error", "pixel_error"),
+            ("volumetric IoU", "volumetric_iou"), ("Chamfer / diagonal", "chamfer"),
+            ("F-score @ 1 %", "fscore")]
+    lines += ["| metric | fit | carving baseline |", "|---|---|---|"]
+    fit, carve = metrics.get("fit", {}), metrics.get("carve", {})
+    for label, key in rows:
+        if key in fit or key in carve:
+            lines.append(f"| {label} | {_fmt(fit.get(key, '—'))} | {_fmt(carve.get(key, '—'))} |")
+    lines += ["", f"Wall time: {metrics['time']['total_s']:.1f} s in total "
+              f"(carving {metrics['time']['carve_s']:.1f} s; stages "
+              + ", ".join(f"{t:.1f}" for t in metrics["time"]["stages_s"]) + " s). "
+              f"Peak memory: {metrics['peak_memory_mb']:.0f} MB.", "",
+              f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. "
+              f"Mesh density level: sigma = ln 2 / h = {metrics['density_level']:.3g} "
+              "(one voxel absorbs half the light).", ""]
+    lines += [f"![{Path(img).stem}]({img})" for img in images]
+    lines += ["", "## Configuration", "", "```toml", cfg_text.strip(), "```", ""]
+    path.write_text("\n".join(lines))
