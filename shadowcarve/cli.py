@@ -83,6 +83,20 @@ def cmd_fit(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_inspect(args: argparse.Namespace) -> int:
+    """Summarise a dataset and draw its cameras, lights and bounds."""
+    from .data.dataset import load_dataset
+    from .fit.pipeline import resolve_dataset
+    from .inspect import render, summary
+
+    ds = load_dataset(resolve_dataset(Path(args.input)))
+    print(summary(ds))
+    out = Path(args.out)
+    render(ds, out)
+    print(f"wrote {out}")
+    return 0
+
+
 def _fresh_run_dir(source: Path) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     base = Path("runs") / f"{source.stem}-{stamp}"
@@ -124,6 +138,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help="the forward model's shadow test (default transmittance)")
     fit.add_argument("--seed", type=int, help="random seed of batches and jitter")
     fit.set_defaults(func=cmd_fit)
+
+    look = sub.add_parser("inspect", help="draw a dataset's cameras, lights and bounds",
+                          description="Print a summary of a dataset (or a scene's, synthesised "
+                          "first) and render its cameras, lights, bounds and receivers.")
+    look.add_argument("input", help="scene file (.xml) or dataset folder")
+    look.add_argument("--out", default="inspect.png", help="PNG to write (default inspect.png)")
+    look.set_defaults(func=cmd_inspect)
     return parser
 
 

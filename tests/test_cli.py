@@ -26,3 +26,13 @@ def test_console_script_runs_as_a_module():
     done = subprocess.run([sys.executable, "-m", "shadowcarve", "--version"],
                           capture_output=True, text=True, check=True)
     assert done.stdout.startswith("shadowcarve ")
+
+
+def test_inspect_draws_the_dataset(tmp_path, capsys):
+    data = tmp_path / "cuboid"
+    assert main(["synth", str(SCENES / "cuboid.xml"), "--out", str(data), "--views", "4",
+                 "--resolution", "16"]) == 0
+    assert main(["inspect", str(data), "--out", str(tmp_path / "look.png")]) == 0
+    out = capsys.readouterr().out
+    assert "4 frames, 4 cameras" in out and "light 0: point" in out
+    assert (tmp_path / "look.png").stat().st_size > 1000

@@ -37,8 +37,9 @@ class CarveConfig:
 
     resolution: int = 64
     """Voxels per axis of the carving grid."""
-    iterations: int = 4
-    """Rounds of carving; each can expose more lit floor to the next."""
+    iterations: int = 20
+    """Most rounds of carving (each can expose more lit floor to the next); stops when
+    a round carves nothing."""
     start_margin: float = 0.05
     """Margin of the derived bounds around the carved hull, as a fraction of its extent."""
 

@@ -1,0 +1,72 @@
+#!/usr/bin/env python3
+"""Fit every bundled scene with one preset and tabulate fit vs. carving baseline.
+
+    python scripts/run_results.py                       # default preset, all scenes
+    python scripts/run_results.py --preset quick --scenes bunny cuboid
+
+Each scene runs as ``shadowcarve fit scenes/NAME.xml --out runs/results-PRESET/NAME``
+in its own process (so wall time and peak memory are its own); the table is
+printed as Markdown and the raw metrics are written to
+``runs/results-PRESET/summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SCENES = ["bunny", "bunny_lights8", "cuboid", "chair", "vase", "eccv", "bunny_onecam",
+          "bunny_sun"]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--preset", default="default")
+    parser.add_argument("--scenes", nargs="+", default=SCENES)
+    parser.add_argument("--out", default=None, help="folder of the runs (default runs/results-PRESET)")
+    args = parser.parse_args()
+    out = Path(args.out or f"runs/results-{args.preset}")
+    summary = {}
+    for name in args.scenes:
+        run = out / name
+        start = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "shadowcarve", "fit", f"scenes/{name}.xml",
+                               "--preset", args.preset, "--out", str(run)],
+                              capture_output=True, text=True)
+        if done.returncode != 0:
+            print(f"{name}: failed: {done.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
+            continue
+        metrics = json.loads((run / "metrics.json").read_text())
+        metrics["process_s"] = time.perf_counter() - start
+        summary[name] = metrics
+        print(f"{name}: done in {metrics['time']['total_s']:.0f} s", file=sys.stderr, flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    print(table(summary))
+    return 0
+
+
+def table(summary: dict) -> str:
+    head = ("| scene | IoU fit / carve | Chamfer fit / carve | F-score fit / carve "
+            "| held-out mask IoU fit / carve | fit time (s) | peak MB |")
+    rows = [head, "|---|---|---|---|---|---|---|"]
+    for name, m in summary.items():
+        f, c = m.get("fit", {}), m["carve"]
+
+        def pair(key, fmt="{:.3f}"):
+            if key not in c:
+                return "—"
+            return f"{fmt.format(f[key]) if key in f else '—'} / {fmt.format(c[key])}"
+
+        rows.append(f"| {name} | {pair('volumetric_iou')} | {pair('chamfer', '{:.4f}')} | "
+                    f"{pair('fscore')} | {pair('mask_iou')} | {m['time']['total_s']:.0f} | "
+                    f"{m['peak_memory_mb']:.0f} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
