@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -245,7 +245,3 @@ def load_dataset(root, check_files: bool = True) -> Dataset:
             raise DatasetError(f"{path}: gt_mesh_path {ds.gt_mesh_path} does not exist")
     return ds
 
-
-def with_root(ds: Dataset, root: Path) -> Dataset:
-    """The same dataset description rooted elsewhere (for copies)."""
-    return replace(ds, root=Path(root))

@@ -1,8 +1,9 @@
 """Conservative shadow carving: remove only the space that lit evidence proves empty.
 
 In the spirit of Savarese et al. (2007). The hull ``H`` always contains the
-object, so "empty in H" implies "truly empty". It starts as the intersection,
-over lights, of the light's *shadow volume*: every object point's light ray goes
+object, so "empty in H" implies "truly empty". It starts (given at least
+:data:`MIN_CAMERAS_FOR_SHADOW_VOLUME` cameras) as the intersection, over lights,
+of the light's *shadow volume*: every object point's light ray goes
 on to the floor inside the object's cast shadow, so a voxel whose light ray
 reaches a floor point that some camera sees and no camera sees dark cannot be
 occupied. (A truly shadowed floor point is dark in every camera that sees it
@@ -37,6 +38,10 @@ from .frames import FrameSet
 
 #: Optical depth per voxel that stands for "occupied" when testing light paths.
 OPAQUE_PER_VOXEL = 30.0
+#: The shadow-volume start needs cameras on every side of the object (a shadowed floor
+#: point that one camera sees through a lit part of the object, another sees dark); with
+#: fewer training cameras carving starts from the full box.
+MIN_CAMERAS_FOR_SHADOW_VOLUME = 8
 
 
 def _voxel(p_unit, res: int):
@@ -169,7 +174,10 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
     grid = DensityGrid(bounds, res)
     coverage = mi.Float(frames.masks.ravel())
     inside = dr.full(mi.Bool, True, res**3)
-    for light_index in np.unique(frames.frame_light[frames.train]):
+    n_cameras = len(np.unique(frames.frame_camera[frames.train]))
+    lights_for_volume = np.unique(frames.frame_light[frames.train]) \
+        if n_cameras >= MIN_CAMERAS_FOR_SHADOW_VOLUME else []
+    for light_index in lights_for_volume:
         inside &= shadow_volume(frames, int(light_index), lights[light_index], receivers,
                                 grid.node_positions(), coverage, dark_fraction)
     occ = dr.select(inside, 1.0, 0.0)

@@ -111,15 +111,19 @@ class FitConfig:
     """The coarse-to-fine schedule."""
 
 
+# Measured (docs/results.md): a 64^3 stage after 32^3 lowered held-out mask IoU and
+# volumetric IoU on every scene tried (bunny 0.52 -> 0.44 with 8 lights), so the presets
+# refine at 32^3 with a sharper sigma instead.
 PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(image_size=48), carve=CarveConfig(resolution=32),
                        stages=(Stage(16, 2.0, 80, 0.3), Stage(32, 1.0, 80, 0.2))),
-    "default": FitConfig(stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 200, 0.2),
-                                 Stage(64, 1.0, 150, 0.1))),
+    "default": FitConfig(carve=CarveConfig(resolution=48),
+                         stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 200, 0.2),
+                                 Stage(32, 1.0, 150, 0.1))),
     "best": FitConfig(data=DataConfig(image_size=96), carve=CarveConfig(resolution=64),
                       optim=OptimConfig(rays_per_batch=16384),
                       stages=(Stage(16, 4.0, 200, 0.3), Stage(32, 2.0, 300, 0.2),
-                              Stage(64, 1.5, 300, 0.1), Stage(96, 1.0, 200, 0.05))),
+                              Stage(32, 1.0, 300, 0.1))),
 }
 
 

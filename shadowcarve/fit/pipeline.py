@@ -83,16 +83,34 @@ class RunContext:
 
 
 def choose_bounds(ds: Dataset, frames: FrameSet, cfg: FitConfig) -> tuple[Bounds, str]:
-    """Explicit bounds, the dataset's, or the box of a carved hull (see ``FitConfig.bounds_from``)."""
+    """Explicit bounds, the dataset's, or the box of a carved hull (see ``FitConfig.bounds_from``).
+
+    Given bounds are cut at axis-aligned receivers: no camera sees behind the floor.
+    """
     if cfg.bounds is not None:
-        return Bounds.from_json(cfg.bounds), "config"
+        return clip_to_receivers(Bounds.from_json(cfg.bounds), ds, frames), "config"
     if cfg.bounds_from == "dataset" or (cfg.bounds_from == "auto" and ds.bounds is not None):
         if ds.bounds is None:
             raise DatasetError(f"{ds.root}: bounds_from = 'dataset' but the dataset has no bounds")
-        return ds.bounds, "dataset"
+        return clip_to_receivers(ds.bounds, ds, frames), "dataset"
     region = start_region(frames, ds.receivers)
     rough = carve(frames, ds.lights, ds.receivers, region, 32, 20)
     return hull_bounds(rough, region, cfg.carve.start_margin), "carve"
+
+
+def clip_to_receivers(bounds: Bounds, ds: Dataset, frames: FrameSet) -> Bounds:
+    """``bounds`` without the part behind axis-aligned receivers (seen from the cameras)."""
+    lo, hi = np.array(bounds.lo), np.array(bounds.hi)
+    cameras = frames.cameras[:, :3, 3]
+    for rec in ds.receivers:
+        axis = int(np.argmax(np.abs(rec.normal)))
+        if abs(rec.normal[axis]) > 0.999:
+            level = rec.center[axis]
+            if np.median(cameras[:, axis]) > level and lo[axis] < level < hi[axis]:
+                lo[axis] = level
+            elif np.median(cameras[:, axis]) < level and lo[axis] < level < hi[axis]:
+                hi[axis] = level
+    return Bounds(tuple(lo), tuple(hi))
 
 
 def hull_grid(hull: np.ndarray, bounds: Bounds) -> DensityGrid:

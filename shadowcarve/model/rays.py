@@ -13,16 +13,19 @@ from .jit import point3, vector3
 def box_interval(origin, direction, bounds: Bounds):
     """Entry and exit distances of rays through an axis-aligned box.
 
-    Uses ``dr.fmin``/``dr.fmax``, which ignore the NaN that ``0 * inf`` gives
-    for a ray parallel to a slab and lying in its plane, so grazing rays stay
-    finite. Rays that miss have ``t_out < t_in``; starting inside gives ``t_in = 0``.
+    A ray parallel to a slab and lying in one of its planes gives ``0 * inf = NaN``
+    there; it counts as inside that slab (the box is closed), so grazing rays
+    march the face they slide along. Rays that miss have ``t_out < t_in``;
+    starting inside gives ``t_in = 0``.
     """
     import mitsuba as mi
 
     inv = dr.rcp(direction)
     lo, hi = point3(bounds.lo), point3(bounds.hi)
     t_a, t_b = (lo - origin) * inv, (hi - origin) * inv
-    t_near, t_far = dr.fmin(t_a, t_b), dr.fmax(t_a, t_b)
+    in_plane = dr.isnan(t_a) | dr.isnan(t_b)
+    t_near = dr.select(in_plane, -dr.inf, dr.fmin(t_a, t_b))
+    t_far = dr.select(in_plane, dr.inf, dr.fmax(t_a, t_b))
     t_in = dr.fmax(dr.fmax(dr.fmax(t_near.x, t_near.y), t_near.z), 0.0)
     t_out = dr.fmin(dr.fmin(t_far.x, t_far.y), t_far.z)
     return t_in, t_out
@@ -78,7 +81,9 @@ def segments(origin, direction, bounds: Bounds, t_stop, step: float, jitter) -> 
 
     t_in, t_out = box_interval(origin, direction, bounds)
     t_out = dr.fmin(t_out, t_stop)
-    length = dr.maximum(t_out - t_in, 0.0)
+    hits = t_out > t_in
+    length = dr.select(hits, t_out - t_in, 0.0)
+    t_in = dr.select(hits, t_in, 0.0)  # a miss may have t_in = inf: keep t finite
     count = mi.UInt32(dr.ceil(length / step))
     seg_step = dr.select(count > 0, length / dr.maximum(mi.Float(count), 1.0), 0.0)
     lo, extent = np.asarray(bounds.lo), np.asarray(bounds.hi) - np.asarray(bounds.lo)
