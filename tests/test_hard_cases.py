@@ -33,7 +33,6 @@ def fan(n=64, seed=0):
 def run(raw, origin, direction, light=POINT, test="transmittance", receivers=(FLOOR,),
         res=None, target=1.0, **config):
     """Prediction and gradient of an MSE loss; both must be finite."""
-    import mitsuba as mi
 
     raw = np.asarray(raw, np.float32)
     res = raw.shape[0]

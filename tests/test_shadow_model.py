@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from shadowcarve.cameras import Intrinsics, look_at, pixel_rays
-from shadowcarve.elements import Bounds, Light, Receiver
+from shadowcarve.elements import Bounds, Receiver
 from shadowcarve.model import reference
 from shadowcarve.model.grid import DensityGrid
 from shadowcarve.model.shadow import ShadowConfig, ShadowModel
@@ -56,7 +56,6 @@ def reference_transmittance_shadow(sigma, light, o, d, step, bias):
 
 @pytest.mark.parametrize("name", ["point", "directional", "spot"])
 def test_transmittance_test_matches_brute_force(name):
-    import mitsuba as mi
 
     res = 24
     sigma = smooth_sigma(res) * 3
@@ -106,7 +105,6 @@ def test_shadow_gradients(test, name):
 
 def test_empty_scene_predicts_the_lit_floor():
     """No density: the floor is lit everywhere, rays that miss the floor see nothing."""
-    import mitsuba as mi
 
     grid = DensityGrid(BOUNDS, 8, raw=np.full((8,) * 3, -40.0, np.float32))
     model = ShadowModel([LIGHTS["point"]], [FLOOR], BOUNDS)

@@ -27,7 +27,7 @@ from ..model.shadow import ShadowConfig, ShadowModel
 from ..scene.meshes import write_mesh_atomic
 from . import report
 from .carve import OPAQUE_PER_VOXEL, carve
-from .config import FitConfig, save_toml, to_dict
+from .config import FitConfig, save_toml
 from .evaluate import heldout_metrics, predict_frame
 from .frames import FrameSet, load_frames
 from .mesh import density_level, extract

@@ -344,7 +344,6 @@ class DeepShadowMap:
 
     def visibility(self, x, bias: float = 0.0):
         """``exp(-optical depth)``, times the cone of a spot light; differentiable."""
-        import mitsuba as mi
 
         vis = dr.exp(-self.optical_depth(x, bias))
         if self.light.type == "spot":

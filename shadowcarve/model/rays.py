@@ -18,7 +18,6 @@ def box_interval(origin, direction, bounds: Bounds):
     march the face they slide along. Rays that miss have ``t_out < t_in``;
     starting inside gives ``t_in = 0``.
     """
-    import mitsuba as mi
 
     inv = dr.rcp(direction)
     lo, hi = point3(bounds.lo), point3(bounds.hi)

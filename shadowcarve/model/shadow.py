@@ -126,7 +126,6 @@ class ShadowModel:
         jitter : mi.Float or float
             Sample offset in [0, 1): random while training, 0.5 for evaluation.
         """
-        import mitsuba as mi
 
         t_recv, normal = receiver_hit(origin, direction, self.receivers)
         hit = dr.isfinite(t_recv)
@@ -155,7 +154,6 @@ class ShadowModel:
 
     def _facing(self, light_index: int, x, normal, view_dir):
         """1 where the receiver is lit from the camera's side of it, else 0."""
-        import mitsuba as mi
 
         light = self.lights[light_index]
         if light.type == "directional":
