@@ -65,7 +65,7 @@ def test_transmittance_test_matches_brute_force(name):
     with dr.suspend_grad():
         got = np.asarray(model.predict(grid, grid.sigma(), 0, O, D).shadow)
     step = model.step_length(grid)
-    bias = model.config.shadow_bias * model.diagonal
+    bias = model.config.shadow_bias_voxels * grid.voxel_size
     want = reference_transmittance_shadow(grid.sigma_numpy().astype(np.float64), LIGHTS[name],
                                           o, d, step, bias)
     err = np.abs(got - want)

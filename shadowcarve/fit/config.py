@@ -111,8 +111,9 @@ class FitConfig:
     """The coarse-to-fine schedule."""
 
 
-# Measured (docs/fit.md): a 64^3 stage after 32^3 does not improve the bunny (0.566 ->
-# 0.567) and doubles the time, so the presets refine at 32^3 with a sharper sigma instead.
+# Measured (docs/results.md): a 64^3 stage after 32^3 lowered held-out mask IoU and
+# volumetric IoU on every scene tried (bunny 0.52 -> 0.44 with 8 lights), so the presets
+# refine at 32^3 with a sharper sigma instead.
 PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(image_size=48), carve=CarveConfig(resolution=32),
                        stages=(Stage(16, 2.0, 80, 0.3), Stage(32, 1.0, 80, 0.2))),

@@ -1,7 +1,7 @@
 """The two shadow tests: predicted shadow masks from a density grid.
 
 (The transmittance test reads the light's visibility at a camera sample a short
-``shadow_bias`` toward the light, like a shadow map's depth bias.)
+``shadow_bias_voxels`` toward the light, like a shadow map's depth bias.)
 
 For a camera ray, the marcher gives the transmittance left at its end ``T`` and
 ``D = sum w_i t_i``. Where the ray then meets a known receiver (floor) at
@@ -59,12 +59,11 @@ class ShadowConfig:
     """Depth test: soft-step width, as a fraction of the box diagonal."""
     epsilon: float = 0.0
     """Depth test: soft-step offset, as a fraction of the box diagonal."""
-    shadow_bias: float = 0.08
+    shadow_bias_voxels: float = 2.0
     """Transmittance test: length of the light path next to a camera sample that is
-    skipped, as a fraction of the box diagonal (about 4 voxels of a 32^3 grid). Without
-    it a lit surface shadows itself: for a dense half-space seen and lit at equal
-    angles, the composited visibility is 1/2 at any density. A world length, not a
-    number of voxels, so a grid predicts the same masks after upsampling."""
+    skipped, in voxels. Without it a lit surface shadows itself: for a dense
+    half-space seen and lit at equal angles, the composited visibility is 1/2 at
+    any density."""
 
     def __post_init__(self):
         if self.test not in SHADOW_TESTS:
@@ -138,7 +137,7 @@ class ShadowModel:
         smap = self.shadow_map(light_index, grid).build(sigma, grid.res)
         x_recv = dr.fma(direction, dr.select(hit, t_recv, 0.0), origin)
         if self.config.test == "transmittance":
-            bias = self.config.shadow_bias * self.diagonal
+            bias = self.config.shadow_bias_voxels * grid.voxel_size
             vis_nodes = smap.visibility(grid.node_positions(), bias)
             trans, depth, visible = march(sigma, seg, grid.res, vis=vis_nodes,
                                           max_count=max_count)
