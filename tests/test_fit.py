@@ -79,7 +79,8 @@ def test_sphere_is_recovered(tmp_path):
     """A sphere under 8 lights, 24 views of 32 px, fitted at 16^3 then 32^3.
 
     The fit issue asks for IoU >= 0.9 here; this asserts what the method reaches
-    today (measured 0.7), so that a regression shows. See docs/results.md.
+    today (measured 0.64; carving alone 0.60), so that a regression shows. See
+    docs/results.md.
     """
     data = sphere_dataset(tmp_path)
     cfg = merge(PRESETS["quick"], {"data": {"image_size": 32}, "carve": {"resolution": 32}},
