@@ -202,7 +202,12 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
             write_jsonl(out / "metrics.jsonl", trainer)
         grid = trainer.grid
         mesh = grid_mesh(grid)
-        metrics["fit"] = evaluator.numbers(grid, mesh)
+        last = trainer.history.evals[-1] if trainer.history.evals else None
+        if last is not None and last["stage"] == len(cfg.stages) - 1:
+            # The last stage's evaluation is of this very grid: no need to repeat it.
+            metrics["fit"] = {k: v for k, v in last.items() if k not in ("stage", "step", "time")}
+        else:
+            metrics["fit"] = evaluator.numbers(grid, mesh)
 
     finish_outputs(ctx, evaluator.model(), grid, mesh, carve_grid, carve_mesh, trainer)
     stages_s = trainer.history.stage_times if trainer else []
