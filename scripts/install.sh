@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Install everything shadowcarve needs on Debian/Ubuntu: the system libLLVM that
 # Dr.Jit's CPU backend loads (LLVM >= 17; Debian's default LLVM 15 aborts on
-# fmaximum), then the package and its test dependencies into the current Python.
+# fmaximum), then the package and its test dependencies into the current Python
+# (activate a virtual environment first where the system Python refuses pip).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SUDO=""
@@ -12,6 +13,7 @@ if command -v apt-get >/dev/null 2>&1; then
 else
     echo "install.sh: no apt-get here; install LLVM >= 17 yourself and set DRJIT_LIBLLVM_PATH" >&2
 fi
-python -m pip install --quiet --upgrade pip
-python -m pip install --quiet -e ".[dev]"
+PY="$(command -v python || command -v python3)"
+"$PY" -m pip install --quiet --upgrade pip
+"$PY" -m pip install --quiet -e ".[dev]"
 echo "install.sh: done; try: shadowcarve synth scenes/bunny.xml"
