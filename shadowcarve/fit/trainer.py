@@ -47,6 +47,12 @@ class History:
     """Wall time of each finished stage, seconds."""
 
 
+def _resample(occupancy: np.ndarray, res: int) -> np.ndarray:
+    """A boolean voxel grid ([z, y, x]) linearly resampled to ``res`` per axis, float."""
+    return ndimage.zoom(occupancy.astype(np.float32), res / occupancy.shape[0], order=1,
+                        grid_mode=True, mode="nearest")
+
+
 class Trainer:
     """Fits a :class:`DensityGrid` to a :class:`FrameSet`.
 
@@ -87,18 +93,15 @@ class Trainer:
         """The hull (dilated by one voxel) resampled to ``res``, float [z, y, x], or None."""
         if self.hull is None or not self.cfg.reg.hull:
             return None
-        hull = ndimage.binary_dilation(self.hull, iterations=1).astype(np.float32)
-        zoom = res / hull.shape[0]
-        return (ndimage.zoom(hull, zoom, order=1, grid_mode=True, mode="nearest") > 0.01) \
-            .astype(np.float32)
+        dilated = ndimage.binary_dilation(self.hull, iterations=1)
+        return (_resample(dilated, res) > 0.01).astype(np.float32)
 
     def initial_grid(self, stage: Stage) -> DensityGrid:
         grid = DensityGrid(self.bounds, stage.resolution)
         opacity = self.cfg.optim.init_opacity
         if self.hull is not None and opacity > 0:
             inside = self.allowed(stage.resolution) if self.cfg.reg.hull else \
-                (ndimage.zoom(self.hull.astype(np.float32), stage.resolution / self.hull.shape[0],
-                              order=1, grid_mode=True, mode="nearest") > 0.5)
+                (_resample(self.hull, stage.resolution) > 0.5)
             sigma = -np.log1p(-opacity) / grid.voxel_size
             raw = np.where(inside > 0.5, grid.activation.raw_for(np.array(sigma)), EMPTY_RAW)
             grid = DensityGrid(self.bounds, stage.resolution, raw.astype(np.float32),
