@@ -147,3 +147,15 @@ def test_config_precedence(tmp_path):
     toml.write_text("[optim]\nbogus = 1\n")
     with pytest.raises(ShadowcarveError, match="unknown key"):
         resolve("quick", toml)
+
+
+def test_views_and_eval_every(tiny, tmp_path):
+    cfg = merge(shrunk("quick"), {"data": {"views": 3, "image_size": 16}, "eval_every": 1,
+                                  "stages": [{"resolution": 8, "sigma_px": 1.0,
+                                              "iterations": 3, "lr": 0.2}]}, "test")
+    run_fit(tiny, tmp_path / "run", cfg)
+    evals = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text()
+             .splitlines() if '"eval"' in line]
+    assert [e["step"] for e in evals] == [1, 2, 3]
+    times = [e["time"] for e in evals]
+    assert times == sorted(times) and all("volumetric_iou" in e for e in evals)

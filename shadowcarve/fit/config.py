@@ -29,6 +29,8 @@ class DataConfig:
     """Working image width in pixels (masks are box-filtered down to it; height keeps the aspect)."""
     holdout_every: int = 10
     """Every n-th camera (all its frames) is held out for evaluation; 0 holds out none."""
+    views: int = 0
+    """Train on this many of the training cameras, evenly spread (0: all of them)."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +111,9 @@ class FitConfig:
     reg: RegConfig = field(default_factory=RegConfig)
     stages: tuple[Stage, ...] = ()
     """The coarse-to-fine schedule."""
+    eval_every: int = 0
+    """Also evaluate every n steps within a stage (anytime curves); 0: only at the end of
+    each stage. Evaluation time is not counted in the recorded training time."""
 
 
 # Measured (docs/results.md): a 64^3 stage after 32^3 lowered held-out mask IoU and

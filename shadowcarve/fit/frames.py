@@ -32,7 +32,10 @@ class FrameSet:
     masks: np.ndarray
     """Shadow coverage per working pixel in [0, 1], float32 (F, h, w)."""
     train: np.ndarray
-    """Training frames, bool (F,); the others are held out."""
+    """Training frames, bool (F,)."""
+    heldout: np.ndarray
+    """Held-out (evaluation) frames, bool (F,); never also training frames. Frames that
+    are neither were left out by ``DataConfig.views``."""
 
     @property
     def n_pixels(self) -> int:
@@ -83,8 +86,13 @@ def downsample(image: np.ndarray, shape) -> np.ndarray:
     return resize(image.astype(np.float32), shape, order=1, anti_aliasing=True).astype(np.float32)
 
 
-def load_frames(ds: Dataset, image_size: int, holdout_every: int) -> FrameSet:
-    """Read every mask of ``ds`` and set up the working resolution and the held-out split."""
+def load_frames(ds: Dataset, image_size: int, holdout_every: int, views: int = 0) -> FrameSet:
+    """Read every mask of ``ds`` and set up the working resolution and the held-out split.
+
+    ``views > 0`` trains on that many of the training cameras, evenly spread in the
+    dataset's order; the held-out frames stay the same, so runs with different
+    ``views`` are evaluated on the same frames.
+    """
     sizes = {(f.intrinsics.w, f.intrinsics.h) for f in ds.frames}
     if len(sizes) > 1:
         raise DatasetError(f"{ds.root}: frames of different image sizes are not supported yet")
@@ -112,4 +120,14 @@ def load_frames(ds: Dataset, image_size: int, holdout_every: int) -> FrameSet:
     return FrameSet(intrinsics=intr, full_size=(full.w, full.h), cameras=cameras,
                     frame_camera=frame_camera,
                     frame_light=np.array([f.light_index for f in ds.frames]),
-                    full_masks=full_masks, masks=masks, train=~held)
+                    full_masks=full_masks, masks=masks,
+                    train=~held & chosen_cameras(frame_camera, ~held, views), heldout=held)
+
+
+def chosen_cameras(frame_camera: np.ndarray, train: np.ndarray, views: int) -> np.ndarray:
+    """Frames (bool (F,)) of ``views`` training cameras evenly spread in order; all if 0."""
+    cams = np.unique(frame_camera[train])
+    if views <= 0 or views >= len(cams):
+        return np.ones(len(frame_camera), bool)
+    keep = cams[np.unique(np.round(np.linspace(0, len(cams) - 1, views)).astype(int))]
+    return np.isin(frame_camera, keep)

@@ -78,25 +78,36 @@ class GeometryMetrics:
         return {"volumetric_iou": self.iou, "chamfer": self.chamfer, "fscore": self.fscore}
 
 
-def geometry(mesh: trimesh.Trimesh, gt: trimesh.Trimesh, gt_inside: np.ndarray | None = None,
-             seed: int = 0) -> GeometryMetrics:
+class GroundTruth:
+    """A ground-truth mesh with what every evaluation against it reuses.
+
+    The lattice's inside test, the surface samples and their k-d tree are computed
+    once (the anytime evaluation measures a fit many times against one ground truth).
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, seed: int = 0):
+        self.mesh = mesh
+        self.points = lattice(mesh)
+        self.inside = inside_mesh(mesh, self.points)
+        self.diagonal = float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
+        self.samples = trimesh.sample.sample_surface(mesh, SURFACE_SAMPLES,
+                                                     seed=np.random.default_rng(seed))[0]
+        self.tree = cKDTree(self.samples)
+
+
+def geometry(mesh: trimesh.Trimesh, gt: GroundTruth, seed: int = 1) -> GeometryMetrics:
     """IoU, Chamfer and F-score of ``mesh`` against ``gt``."""
-    points = lattice(gt)
-    if gt_inside is None:
-        gt_inside = inside_mesh(gt, points)
-    ours = inside_mesh(mesh, points)
-    union = np.count_nonzero(ours | gt_inside)
-    iou = np.count_nonzero(ours & gt_inside) / union if union else 0.0
-    diagonal = float(np.linalg.norm(gt.bounds[1] - gt.bounds[0]))
+    ours = inside_mesh(mesh, gt.points)
+    union = np.count_nonzero(ours | gt.inside)
+    iou = np.count_nonzero(ours & gt.inside) / union if union else 0.0
     if len(mesh.faces) == 0:
         return GeometryMetrics(iou=float(iou), chamfer=float("inf"), fscore=0.0)
-    rng = np.random.default_rng(seed)
-    a = trimesh.sample.sample_surface(mesh, SURFACE_SAMPLES, seed=rng)[0]
-    b = trimesh.sample.sample_surface(gt, SURFACE_SAMPLES, seed=rng)[0]
-    d_ab = cKDTree(b).query(a)[0]
-    d_ba = cKDTree(a).query(b)[0]
-    chamfer = 0.5 * (d_ab.mean() + d_ba.mean()) / diagonal
-    tau = FSCORE_THRESHOLD * diagonal
+    a = trimesh.sample.sample_surface(mesh, SURFACE_SAMPLES, seed=np.random.default_rng(seed))[0]
+    # Queries far from the sampled surface prune badly; both cores help.
+    d_ab = gt.tree.query(a, workers=-1)[0]
+    d_ba = cKDTree(a).query(gt.samples, workers=-1)[0]
+    chamfer = 0.5 * (d_ab.mean() + d_ba.mean()) / gt.diagonal
+    tau = FSCORE_THRESHOLD * gt.diagonal
     precision, recall = np.mean(d_ab < tau), np.mean(d_ba < tau)
     fscore = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
     return GeometryMetrics(iou=float(iou), chamfer=float(chamfer), fscore=float(fscore))

@@ -31,7 +31,7 @@ from .config import FitConfig, save_toml
 from .evaluate import heldout_metrics, predict_frame
 from .frames import FrameSet, load_frames
 from .mesh import density_level, extract
-from .metrics import geometry, inside_mesh, lattice
+from .metrics import GroundTruth, geometry
 from .region import hull_bounds, start_region
 from .trainer import Trainer
 
@@ -126,8 +126,8 @@ class Evaluator:
 
     def __init__(self, ctx: RunContext):
         self.ctx = ctx
-        self.heldout = [int(i) for i in np.flatnonzero(~ctx.frames.train)]
-        self.gt_inside = inside_mesh(ctx.gt, lattice(ctx.gt)) if ctx.gt is not None else None
+        self.heldout = [int(i) for i in np.flatnonzero(ctx.frames.heldout)]
+        self.gt = GroundTruth(ctx.gt) if ctx.gt is not None else None
 
     def model(self) -> ShadowModel:
         ds = self.ctx.dataset
@@ -136,8 +136,8 @@ class Evaluator:
 
     def numbers(self, grid: DensityGrid, mesh: trimesh.Trimesh) -> dict:
         out = heldout_metrics(self.model(), grid, self.ctx.dataset, self.heldout)
-        if self.ctx.gt is not None:
-            out.update(geometry(mesh, self.ctx.gt, self.gt_inside).to_json())
+        if self.gt is not None:
+            out.update(geometry(mesh, self.gt).to_json())
         return out
 
     def __call__(self, grid: DensityGrid) -> dict:
@@ -171,7 +171,7 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
     save_toml(cfg, out / "config.toml")
     root = resolve_dataset(Path(source), Path(data_root))
     ds = load_dataset(root)
-    frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every)
+    frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views)
     bounds, bounds_from = choose_bounds(ds, frames, cfg)
     gt = trimesh.load(root / ds.gt_mesh_path, force="mesh") if ds.gt_mesh_path else None
     ctx = RunContext(out, ds, frames, cfg, bounds, bounds_from, gt)
@@ -233,7 +233,7 @@ def finish_outputs(ctx: RunContext, model: ShadowModel, grid, mesh, carve_grid, 
     if trainer is not None:
         report.plot_history(trainer.history, out / "loss.png")
     rows = []
-    for i in [int(i) for i in np.flatnonzero(~ctx.frames.train)][:4]:
+    for i in [int(i) for i in np.flatnonzero(ctx.frames.heldout)][:4]:
         rows.append((f"frame {i}", [ctx.dataset.mask(i).astype(float),
                                     predict_frame(model, grid, ctx.dataset, i),
                                     predict_frame(model, carve_grid, ctx.dataset, i)]))

@@ -40,9 +40,11 @@ class History:
     """What happened, for metrics.jsonl and the plots."""
 
     steps: list = field(default_factory=list)
-    """Dicts: stage, step, loss, mask_loss, time (seconds since start)."""
+    """Dicts: stage, step, loss, mask_loss, time (training seconds since start)."""
     evals: list = field(default_factory=list)
     """Dicts: stage, step, time and evaluation numbers (held-out IoU, ...)."""
+    eval_s: float = 0.0
+    """Seconds spent evaluating, which ``time`` leaves out."""
     stage_times: list = field(default_factory=list)
     """Wall time of each finished stage, seconds."""
 
@@ -170,6 +172,7 @@ class Trainer:
         stage = self.cfg.stages[k]
         self.start_stage(k)
         stage_start = time.perf_counter()
+        eval_at_start = self.history.eval_s
         rng = np.random.default_rng([self.cfg.seed, k])
         model = ShadowModel(self.lights, self.receivers, self.bounds,
                             ShadowConfig(test=self.cfg.shadow_test,
@@ -183,16 +186,30 @@ class Trainer:
             lr = stage.lr * self.cfg.optim.lr_decay ** (i / max(stage.iterations, 1))
             light = self.train_lights[i % len(self.train_lights)]
             record = self.step(model, targets, allowed, rng, light, lr)
-            record.update(stage=k, step=i, time=time.perf_counter() - self._start)
+            record.update(stage=k, step=i, time=self.elapsed())
             self.history.steps.append(record)
             if on_step is not None:
                 on_step(k, i, record)
-        self.history.stage_times.append(time.perf_counter() - stage_start)
+            every = self.cfg.eval_every
+            if every > 0 and (i + 1) % every == 0 and i + 1 < stage.iterations:
+                self.evaluate_now(k, i + 1)
+        evaluating = self.history.eval_s - eval_at_start
+        self.history.stage_times.append(time.perf_counter() - stage_start - evaluating)
         self.stages_done = k + 1
-        if self.evaluate is not None:
-            numbers = self.evaluate(self.grid)
-            self.history.evals.append({"stage": k, "step": stage.iterations,
-                                       "time": time.perf_counter() - self._start, **numbers})
+        self.evaluate_now(k, stage.iterations)
+
+    def elapsed(self) -> float:
+        """Training seconds since the start, evaluation left out."""
+        return time.perf_counter() - self._start - self.history.eval_s
+
+    def evaluate_now(self, k: int, step: int) -> None:
+        """Record the evaluation numbers of the current grid (if there is an evaluator)."""
+        if self.evaluate is None:
+            return
+        t0, now = time.perf_counter(), self.elapsed()
+        numbers = self.evaluate(self.grid)
+        self.history.evals.append({"stage": k, "step": step, "time": now, **numbers})
+        self.history.eval_s += time.perf_counter() - t0
 
     # -- checkpoints ------------------------------------------------------------------
 
@@ -215,5 +232,5 @@ class Trainer:
                                     self.cfg.optim.beta1, self.cfg.optim.beta2)
         self.stages_done = int(data["stages_done"])
         self.history = History(**json.loads(str(data["history"])))
-        self._start = time.perf_counter() - (self.history.steps[-1]["time"]
-                                             if self.history.steps else 0.0)
+        self._start = time.perf_counter() - self.history.eval_s - (
+            self.history.steps[-1]["time"] if self.history.steps else 0.0)

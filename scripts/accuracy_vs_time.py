@@ -1,0 +1,277 @@
+#!/usr/bin/env python3
+"""What accuracy costs in time: sweep the knobs of a fit and draw the frontier.
+
+    python scripts/accuracy_vs_time.py                 # the full sweep (about 40 min here)
+    python scripts/accuracy_vs_time.py --quick         # a small sweep (a few minutes)
+    python scripts/accuracy_vs_time.py --anytime       # IoU vs time within one fit per preset
+
+Every configuration is the ``default`` preset (``quick`` with ``--quick``) with one
+knob changed, run as its own ``shadowcarve fit`` process (so its wall time and peak
+memory are its own) into ``OUT/SCENE/NAME``; a finished run with the same
+configuration is reused, so an interrupted sweep continues where it stopped.
+Results: a CSV (one row per run), a Markdown table on stdout and the IoU/time
+Pareto frontier per scene (log time axis) as a PNG.
+
+``fit_s`` is the time that produces the result (carving + the optimisation stages,
+evaluation left out); ``total_s`` is the whole command (dataset loading, the
+ground-truth evaluation at every stage end, meshes, renders and the report).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import tomli_w
+
+DEFAULT = [(16, 3.0, 150, 0.3), (32, 1.5, 200, 0.2), (32, 1.0, 150, 0.1)]
+QUICK = [(16, 2.0, 80, 0.3), (32, 1.0, 80, 0.2)]
+FIELDS = ["scene", "knob", "value", "name", "fit_s", "total_s", "peak_mb", "volumetric_iou",
+          "chamfer", "fscore", "mask_iou", "carve_iou"]
+
+
+def stages(spec, spv: float | None = None, scale: float = 1.0) -> list[dict]:
+    """``[[stages]]`` tables from (resolution, sigma_px, iterations, lr) tuples."""
+    out = []
+    for res, sigma, iters, lr in spec:
+        stage = {"resolution": res, "sigma_px": sigma, "iterations": max(1, round(iters * scale)),
+                 "lr": lr}
+        if spv is not None:
+            stage["samples_per_voxel"] = spv
+        out.append(stage)
+    return out
+
+
+def full_sweep() -> list[tuple[str, str, dict]]:
+    """(knob, value, overrides of the default preset), one knob at a time."""
+    def final(res):
+        return [DEFAULT[0], DEFAULT[1], (res, 1.0, 150, 0.1)] if res > 16 else \
+            [(16, s, i, lr) for _, s, i, lr in DEFAULT]
+
+    runs = [("base", "default", {})]
+    runs += [("resolution", str(r), {"stages": stages(final(r))}) for r in (16, 48, 64)]
+    runs += [("samples_per_voxel", str(s), {"stages": stages(DEFAULT, spv=s)}) for s in (1.0, 4.0)]
+    runs += [("iterations", f"x{s:g}", {"stages": stages(DEFAULT, scale=s)})
+             for s in (0.25, 0.5, 2.0)]
+    runs += [("stages", "1", {"stages": stages([(32, 1.0, 500, 0.2)])}),
+             ("stages", "2", {"stages": stages([(16, 3.0, 150, 0.3), (32, 1.0, 350, 0.2)])}),
+             ("stages", "4", {"stages": stages([(8, 4.0, 100, 0.3)] + DEFAULT)})]
+    runs += [("views", str(v), {"data": {"views": v}}) for v in (12, 25, 50)]
+    runs += [("image_size", str(s), {"data": {"image_size": s}}) for s in (32, 48, 96, 128)]
+    runs += [("rays_per_batch", str(b), {"optim": {"rays_per_batch": b}})
+             for b in (2048, 4096, 16384)]
+    runs += [("shadow_test", "depth", {"shadow_test": "depth"})]
+    runs += [("combined", "img96+x2", {"data": {"image_size": 96},
+                                       "stages": stages(DEFAULT, scale=2.0)}),
+             ("combined", "img128+x4+b16k", {"data": {"image_size": 128},
+                                             "optim": {"rays_per_batch": 16384},
+                                             "stages": stages(DEFAULT, scale=4.0)})]
+    return runs
+
+
+def small_sweep() -> list[tuple[str, str, dict]]:
+    """The sweep for the other scenes: the knobs that mattered on the bunny."""
+    keep = {("base", "default"), ("resolution", "16"), ("resolution", "64"),
+            ("iterations", "x0.5"), ("iterations", "x2"), ("image_size", "32"),
+            ("image_size", "96"), ("views", "25"), ("shadow_test", "depth")}
+    return [r for r in full_sweep() if (r[0], r[1]) in keep]
+
+
+def quick_sweep() -> list[tuple[str, str, dict]]:
+    return [("base", "quick", {}),
+            ("resolution", "16", {"stages": stages([(16, s, i, lr) for _, s, i, lr in QUICK])}),
+            ("shadow_test", "depth", {"shadow_test": "depth"})]
+
+
+def run_one(scene: str, preset: str, overrides: dict, run: Path) -> dict | None:
+    """Fit ``scene`` with ``preset`` + ``overrides`` into ``run`` (reused when already done)."""
+    run.mkdir(parents=True, exist_ok=True)
+    wanted = tomli_w.dumps({"preset": preset, **overrides})
+    stamp, metrics_file = run / "sweep.toml", run / "metrics.json"
+    if stamp.is_file() and stamp.read_text() == wanted and metrics_file.is_file():
+        return json.loads(metrics_file.read_text())
+    metrics_file.unlink(missing_ok=True)
+    config = run / "overrides.toml"
+    config.write_text(tomli_w.dumps(overrides))
+    done = subprocess.run([sys.executable, "-m", "shadowcarve", "fit", f"scenes/{scene}.xml",
+                           "--preset", preset, "--config", str(config), "--out", str(run)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        print(f"{run}: failed: {done.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
+        return None
+    stamp.write_text(wanted)
+    return json.loads(metrics_file.read_text())
+
+
+def row(scene: str, knob: str, value: str, m: dict) -> dict:
+    fit, t = m.get("fit", {}), m["time"]
+    return {"scene": scene, "knob": knob, "value": value, "name": f"{knob}={value}",
+            "fit_s": round(t["carve_s"] + sum(t["stages_s"]), 2),
+            "total_s": round(t["total_s"], 2), "peak_mb": round(m["peak_memory_mb"]),
+            "volumetric_iou": fit.get("volumetric_iou"), "chamfer": fit.get("chamfer"),
+            "fscore": fit.get("fscore"), "mask_iou": fit.get("mask_iou"),
+            "carve_iou": m["carve"].get("volumetric_iou")}
+
+
+def pareto(rows: list[dict]) -> list[dict]:
+    """The rows no other row beats on both time (lower) and IoU (higher), by time."""
+    rows = sorted(rows, key=lambda r: (r["fit_s"], -r["volumetric_iou"]))
+    front, best = [], -1.0
+    for r in rows:
+        if r["volumetric_iou"] > best:
+            front.append(r)
+            best = r["volumetric_iou"]
+    return front
+
+
+def plot_frontier(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    fig, axes = plt.subplots(1, len(scenes), figsize=(5.5 * len(scenes), 4.5), squeeze=False)
+    for ax, scene in zip(axes[0], scenes):
+        mine = [r for r in rows if r["scene"] == scene and r["volumetric_iou"] is not None]
+        for knob in dict.fromkeys(r["knob"] for r in mine):
+            pts = [r for r in mine if r["knob"] == knob]
+            ax.scatter([r["fit_s"] for r in pts], [r["volumetric_iou"] for r in pts], label=knob)
+            for r in pts:
+                ax.annotate(r["value"], (r["fit_s"], r["volumetric_iou"]), fontsize=7,
+                            xytext=(3, 3), textcoords="offset points")
+        front = pareto(mine)
+        ax.step([r["fit_s"] for r in front], [r["volumetric_iou"] for r in front], where="post",
+                color="k", lw=1, label="Pareto frontier")
+        ax.set_xscale("log")
+        ax.set(title=scene, xlabel="fit time (s, log)", ylabel="volumetric IoU")
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def table(rows: list[dict]) -> str:
+    fmt = {"volumetric_iou": "{:.3f}", "chamfer": "{:.4f}", "fscore": "{:.3f}",
+           "mask_iou": "{:.3f}", "fit_s": "{:.1f}", "total_s": "{:.1f}"}
+    cols = ["scene", "name", "fit_s", "total_s", "peak_mb", "volumetric_iou", "chamfer",
+            "fscore", "mask_iou"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        cells = [fmt[c].format(r[c]) if c in fmt and r[c] is not None else str(r[c])
+                 for c in cols]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def sweep(args) -> list[dict]:
+    preset = "quick" if args.quick else "default"
+    rows = []
+    for scene in args.scenes:
+        runs = quick_sweep() if args.quick else \
+            (full_sweep() if scene == args.scenes[0] else small_sweep())
+        for knob, value, overrides in runs:
+            m = run_one(scene, preset, overrides, Path(args.out) / scene / f"{knob}={value}")
+            if m is not None:
+                rows.append(row(scene, knob, value, m))
+                print(f"{scene} {knob}={value}: IoU {rows[-1]['volumetric_iou']:.3f} in "
+                      f"{rows[-1]['fit_s']:.1f} s", file=sys.stderr, flush=True)
+    return rows
+
+
+def anytime(args) -> list[dict]:
+    """IoU against the ground truth at checkpoints within one fit per preset."""
+    rows = []
+    for preset in args.presets:
+        run = Path(args.out) / "anytime" / preset
+        m = run_one(args.scenes[0], preset, {"eval_every": args.eval_every}, run)
+        if m is None:
+            continue
+        carve_s = m["time"]["carve_s"]
+        rows.append({"preset": preset, "stage": -1, "step": 0, "time_s": round(carve_s, 2),
+                     "volumetric_iou": m["carve"].get("volumetric_iou"),
+                     "mask_iou": m["carve"].get("mask_iou")})
+        for line in (run / "metrics.jsonl").read_text().splitlines():
+            rec = json.loads(line)
+            if rec["kind"] == "eval":
+                rows.append({"preset": preset, "stage": rec["stage"], "step": rec["step"],
+                             "time_s": round(carve_s + rec["time"], 2),
+                             "volumetric_iou": rec.get("volumetric_iou"),
+                             "mask_iou": rec.get("mask_iou")})
+    return rows
+
+
+def plot_anytime(rows: list[dict], path: Path, scene: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for preset in dict.fromkeys(r["preset"] for r in rows):
+        pts = [r for r in rows if r["preset"] == preset]
+        ax.plot([r["time_s"] for r in pts], [r["volumetric_iou"] for r in pts], "o-",
+                ms=3, label=preset)
+    ax.set_xscale("log")
+    ax.set(title=f"{scene}: IoU during a fit (first point: the carved start)",
+           xlabel="fit time (s, log; evaluation left out)", ylabel="volumetric IoU")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_csv(rows: list[dict], path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="a small sweep (quick preset)")
+    parser.add_argument("--anytime", action="store_true", help="anytime curves instead of the sweep")
+    parser.add_argument("--scenes", nargs="+", default=None,
+                        help="scenes (default: bunny cuboid eccv; the first gets every knob)")
+    parser.add_argument("--presets", nargs="+", default=["quick", "default", "best"])
+    parser.add_argument("--eval-every", type=int, default=25)
+    parser.add_argument("--out", default="runs/accuracy_vs_time", help="folder of the runs")
+    parser.add_argument("--docs", default=None,
+                        help="where the CSV and PNG go (default docs/, with --quick OUT)")
+    args = parser.parse_args()
+    args.scenes = args.scenes or (["bunny"] if args.quick or args.anytime
+                                  else ["bunny", "cuboid", "eccv"])
+    docs = Path(args.docs or (args.out if args.quick else "docs"))
+    if args.anytime:
+        rows = anytime(args)
+        if not rows:
+            return 1
+        write_csv(rows, docs / "anytime.csv")
+        plot_anytime(rows, docs / "anytime.png", args.scenes[0])
+        print("\n".join(f"{r['preset']} stage {r['stage']} step {r['step']}: "
+                        f"{r['time_s']:.1f} s IoU {r['volumetric_iou']:.3f}" for r in rows))
+        return 0
+    rows = sweep(args)
+    if not rows:
+        return 1
+    write_csv(rows, docs / "accuracy_vs_time.csv")
+    plot_frontier(rows, docs / "accuracy_vs_time.png")
+    print(table(rows))
+    for scene in args.scenes:
+        front = pareto([r for r in rows if r["scene"] == scene and r["volumetric_iou"] is not None])
+        print(f"\n{scene} frontier: " + ", ".join(f"{r['name']} ({r['fit_s']:.0f} s, "
+                                                 f"{r['volumetric_iou']:.3f})" for r in front))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
