@@ -6,7 +6,8 @@
     python scripts/accuracy_vs_time.py --anytime       # IoU vs time within one fit per preset
 
 Every configuration is the ``default`` preset (``quick`` with ``--quick``) with one
-knob changed, run as its own ``shadowcarve fit`` process (so its wall time and peak
+knob changed (rows ``seed=N`` show the run-to-run spread; rows ``preset=NAME`` are
+the other presets as they are), run as its own ``shadowcarve fit`` process (so its wall time and peak
 memory are its own) into ``OUT/SCENE/NAME``; a finished run with the same
 configuration is reused, so an interrupted sweep continues where it stopped.
 Results: a CSV (one row per run), a Markdown table on stdout and the IoU/time
@@ -65,6 +66,8 @@ def full_sweep() -> list[tuple[str, str, dict]]:
     runs += [("rays_per_batch", str(b), {"optim": {"rays_per_batch": b}})
              for b in (2048, 4096, 16384)]
     runs += [("shadow_test", "depth", {"shadow_test": "depth"})]
+    runs += [("seed", str(k), {"seed": k}) for k in (1, 2)]
+    runs += [("preset", name, {}) for name in ("quick", "best")]
     runs += [("combined", "img96+x2", {"data": {"image_size": 96},
                                        "stages": stages(DEFAULT, scale=2.0)}),
              ("combined", "img128+x4+b16k", {"data": {"image_size": 128},
@@ -77,7 +80,8 @@ def small_sweep() -> list[tuple[str, str, dict]]:
     """The sweep for the other scenes: the knobs that mattered on the bunny."""
     keep = {("base", "default"), ("resolution", "16"), ("resolution", "64"),
             ("iterations", "x0.5"), ("iterations", "x2"), ("image_size", "32"),
-            ("image_size", "96"), ("views", "25"), ("shadow_test", "depth")}
+            ("image_size", "96"), ("views", "25"), ("shadow_test", "depth"), ("seed", "1"),
+            ("seed", "2"), ("preset", "quick"), ("preset", "best")}
     return [r for r in full_sweep() if (r[0], r[1]) in keep]
 
 
@@ -99,7 +103,7 @@ def run_one(scene: str, preset: str, overrides: dict, run: Path) -> dict | None:
     config.write_text(tomli_w.dumps(overrides))
     done = subprocess.run([sys.executable, "-m", "shadowcarve", "fit", f"scenes/{scene}.xml",
                            "--preset", preset, "--config", str(config), "--out", str(run)],
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, check=False)
     if done.returncode != 0:
         print(f"{run}: failed: {done.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
         return None
@@ -177,7 +181,9 @@ def sweep(args) -> list[dict]:
         runs = quick_sweep() if args.quick else \
             (full_sweep() if scene == args.scenes[0] else small_sweep())
         for knob, value, overrides in runs:
-            m = run_one(scene, preset, overrides, Path(args.out) / scene / f"{knob}={value}")
+            # A "preset" row is that preset as it is; every other row changes one knob.
+            m = run_one(scene, value if knob == "preset" else preset, overrides,
+                        Path(args.out) / scene / f"{knob}={value}")
             if m is not None:
                 rows.append(row(scene, knob, value, m))
                 print(f"{scene} {knob}={value}: IoU {rows[-1]['volumetric_iou']:.3f} in "

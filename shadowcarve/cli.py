@@ -12,8 +12,14 @@ from .errors import ShadowcarveError
 
 
 def _progress():
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
-        TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TimeElapsedColumn(), TimeRemainingColumn(), transient=False)
@@ -40,8 +46,13 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 def cmd_fit(args: argparse.Namespace) -> int:
     """Reconstruct a density grid and a mesh from shadow masks."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, \
-        TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     from .fit.config import resolve
     from .fit.pipeline import run_fit
@@ -97,6 +108,56 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_import(args: argparse.Namespace) -> int:
+    """Posed photos (COLMAP or nerfstudio) -> a shadow dataset."""
+    from .data.capture import read_colmap, read_nerfstudio
+    from .data.importer import ImportConfig, import_capture
+
+    src = Path(args.source)
+    if src.suffix == ".json" or (src / "transforms.json").is_file():
+        poses = read_nerfstudio(src)
+    elif any((src / f"cameras.{ext}").is_file() for ext in ("bin", "txt")):
+        poses = read_colmap(src, Path(args.images) if args.images else src.parent.parent / "images")
+    else:
+        raise ShadowcarveError(f"{src}: neither a nerfstudio transforms.json nor a COLMAP "
+                               "model folder (cameras.bin / cameras.txt)")
+    threshold = args.threshold if args.threshold in ("otsu", "otsu-per-image") \
+        else _gray_level(args.threshold)
+    floor = args.floor[0] if len(args.floor) == 1 else tuple(float(x) for x in args.floor)
+    if isinstance(floor, str) and floor not in ("auto", "none"):
+        raise ShadowcarveError("--floor takes auto, none or four numbers NX NY NZ D")
+    cfg = ImportConfig(threshold=threshold, clean_px=args.clean,
+                       light_frame=None if args.light else args.light_frame,
+                       light_position=tuple(args.light) if args.light else None,
+                       skip_frames=args.skip_frames, floor=floor,
+                       bounds=[args.bounds[:3], args.bounds[3:]] if args.bounds else None,
+                       falloff=not args.no_falloff,
+                       gt_mesh=Path(args.gt_mesh) if args.gt_mesh else None)
+    if cfg.gt_mesh is not None and not cfg.gt_mesh.is_file():
+        raise ShadowcarveError(f"--gt-mesh {cfg.gt_mesh} does not exist")
+    start = time.perf_counter()
+    with _progress() as bar:
+        task = bar.add_task(f"import {src.name}", total=len(poses.images))
+        ds = import_capture(poses, cfg, args.out,
+                            progress=lambda done, total: bar.update(task, completed=done,
+                                                                    total=total))
+    print(f"wrote {args.out}/transforms.json: {len(ds.frames)} views, light at "
+          f"{tuple(round(x, 3) for x in ds.lights[0].position)}, "
+          f"{'a floor' if ds.receivers else 'no floor'} in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
+def _gray_level(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ShadowcarveError("--threshold takes otsu, otsu-per-image or a gray level 0-255, "
+                               f"not {text!r}") from None
+    if not 0 <= value <= 255:
+        raise ShadowcarveError(f"--threshold {value} is outside 0-255")
+    return value
+
+
 def _fresh_run_dir(source: Path) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     base = Path("runs") / f"{source.stem}-{stamp}"
@@ -138,6 +199,35 @@ def build_parser() -> argparse.ArgumentParser:
                      help="the forward model's shadow test (default transmittance)")
     fit.add_argument("--seed", type=int, help="random seed of batches and jitter")
     fit.set_defaults(func=cmd_fit)
+
+    imp = sub.add_parser("import", help="turn posed photos (COLMAP, nerfstudio) into a dataset",
+                         description="Threshold posed photos into shadow masks and write a "
+                         "dataset; the light is a photo's camera centre or a given position "
+                         "(see docs/real_captures.md).")
+    imp.add_argument("source", help="nerfstudio transforms.json (or its folder), or a COLMAP "
+                     "sparse model folder (e.g. project/sparse/0)")
+    imp.add_argument("--out", required=True, help="dataset folder to write")
+    imp.add_argument("--images", help="COLMAP: folder of the photos (default SOURCE/../../images)")
+    imp.add_argument("--threshold", default="otsu",
+                     help="otsu (one level from all photos, default), otsu-per-image, or a "
+                     "gray level 0-255 below which a pixel is shadow")
+    imp.add_argument("--clean", type=int, default=1, metavar="PX",
+                     help="radius of the mask clean-up (opening + closing), 0 for none")
+    imp.add_argument("--light-frame", type=int, default=0, metavar="K",
+                     help="the light is at the camera of photo K in name order (default 0)")
+    imp.add_argument("--light", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                     help="explicit point-light position (instead of --light-frame)")
+    imp.add_argument("--skip-frames", type=int, metavar="N",
+                     help="the first N photos are not views (default: up to the light frame)")
+    imp.add_argument("--floor", nargs="+", default=["auto"], metavar="F",
+                     help="auto (plane fitted to COLMAP points), none, or NX NY NZ D")
+    imp.add_argument("--bounds", type=float, nargs=6, metavar="B",
+                     help="reconstruction box XMIN YMIN ZMIN XMAX YMAX ZMAX (default: carved)")
+    imp.add_argument("--no-falloff", action="store_true",
+                     help="threshold the raw photos (default: divide by the light's fall-off "
+                     "across the floor first)")
+    imp.add_argument("--gt-mesh", help="a ground-truth mesh in the poses' coordinates, for metrics")
+    imp.set_defaults(func=cmd_import)
 
     look = sub.add_parser("inspect", help="draw a dataset's cameras, lights and bounds",
                           description="Print a summary of a dataset (or a scene's, synthesised "

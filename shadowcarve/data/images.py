@@ -46,9 +46,18 @@ def srgb_encode(linear: np.ndarray) -> np.ndarray:
     return np.round(srgb * 255.0).astype(np.uint8)
 
 
-def write_rgb(path: Path, linear_rgb: np.ndarray) -> None:
-    """Write linear RGB, shape (h, w, 3), as an 8-bit sRGB PNG."""
-    img = Image.fromarray(srgb_encode(linear_rgb), mode="RGB")
+def write_rgb(path: Path, linear_rgb: np.ndarray, noise: float = 0.0, seed=0) -> None:
+    """Write linear RGB, shape (h, w, 3), as an 8-bit sRGB PNG.
+
+    ``noise > 0`` adds Gaussian sensor noise of that standard deviation (a fraction
+    of full scale) to the encoded values, from a generator seeded with ``seed``.
+    """
+    encoded = srgb_encode(linear_rgb)
+    if noise > 0:
+        rng = np.random.default_rng(seed)
+        noisy = encoded + rng.normal(0.0, noise * 255.0, encoded.shape)
+        encoded = np.clip(np.round(noisy), 0, 255).astype(np.uint8)
+    img = Image.fromarray(encoded, mode="RGB")
     _atomic(Path(path), lambda p: img.save(p, format="PNG"))
 
 

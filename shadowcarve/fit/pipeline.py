@@ -134,15 +134,16 @@ class Evaluator:
         return ShadowModel(ds.lights, ds.receivers, self.ctx.bounds,
                            ShadowConfig(test=self.ctx.cfg.shadow_test))
 
-    def numbers(self, grid: DensityGrid, mesh: trimesh.Trimesh) -> dict:
+    def numbers(self, grid: DensityGrid, mesh: trimesh.Trimesh | None) -> dict:
+        """Held-out mask metrics, and geometry metrics of ``mesh`` (unless None)."""
         out = heldout_metrics(self.model(), grid, self.ctx.dataset, self.heldout)
-        if self.gt is not None:
+        if self.gt is not None and mesh is not None:
             out.update(geometry(mesh, self.gt).to_json())
         return out
 
-    def __call__(self, grid: DensityGrid) -> dict:
-        """Anytime evaluation at the end of a stage."""
-        return self.numbers(grid, grid_mesh(grid))
+    def __call__(self, grid: DensityGrid, full: bool = True) -> dict:
+        """Anytime evaluation during a fit; ``full`` adds the ground-truth geometry."""
+        return self.numbers(grid, grid_mesh(grid) if full else None)
 
 
 def grid_mesh(grid: DensityGrid) -> trimesh.Trimesh:

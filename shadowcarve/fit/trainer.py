@@ -68,7 +68,9 @@ class Trainer:
         Carved hull (bool [z, y, x]) over ``bounds``: the start density and, with
         ``cfg.reg.hull``, the region the fit may fill.
     evaluate : callable, optional
-        ``evaluate(grid) -> dict`` called at the end of every stage (anytime curves).
+        ``evaluate(grid, full) -> dict`` called at the end of every stage and every
+        ``cfg.eval_every`` steps; ``full`` asks for the (slower) ground-truth geometry
+        too: always at the end of the fit, everywhere when ``eval_every`` is set.
     """
 
     def __init__(self, frames: FrameSet, lights: list[Light], receivers: list[Receiver],
@@ -207,7 +209,9 @@ class Trainer:
         if self.evaluate is None:
             return
         t0, now = time.perf_counter(), self.elapsed()
-        numbers = self.evaluate(self.grid)
+        full = self.cfg.eval_every > 0 or (k == len(self.cfg.stages) - 1
+                                           and step == self.cfg.stages[k].iterations)
+        numbers = self.evaluate(self.grid, full)
         self.history.evals.append({"stage": k, "step": step, "time": now, **numbers})
         self.history.eval_s += time.perf_counter() - t0
 

@@ -57,6 +57,24 @@ def bunny() -> trimesh.Trimesh:
     return _on_floor(mesh)
 
 
+def bunny_painted() -> trimesh.Trimesh:
+    """The bunny with dark patches painted on (vertex colours), as a real object has.
+
+    Albedo is 0.6 with patches of 0.05 where a 3D pattern of the position is high:
+    a dark patch in a photo looks like shadow (the seed notes the same). Mitsuba reads
+    the colours through a ``mesh_attribute`` texture named ``vertex_color``.
+    """
+    mesh = bunny()
+    p = np.asarray(mesh.vertices) * 2.0 * np.pi / 0.35
+    pattern = np.sin(p[:, 0]) * np.sin(p[:, 1] + 1.0) * np.sin(p[:, 2] + 2.0)
+    albedo = np.where(pattern > 0.35, 0.05, 0.6).astype(np.float32)
+    # Float r, g, b vertex properties: Mitsuba reads them as a 3-channel linear
+    # ``vertex_color`` (8-bit RGBA colours would arrive unscaled, with 4 channels).
+    for channel in "rgb":
+        mesh.vertex_attributes[channel] = albedo
+    return mesh
+
+
 def chair() -> trimesh.Trimesh:
     """A four-legged chair with a backrest, 0.9 tall, as one solid."""
     seat_h, leg, seat = 0.45, 0.06, 0.5
@@ -127,6 +145,7 @@ def sphere() -> trimesh.Trimesh:
 
 GENERATORS: dict[str, Callable[[], trimesh.Trimesh]] = {
     "bunny": bunny,
+    "bunny_painted": bunny_painted,
     "chair": chair,
     "vase": vase,
     "sphere": sphere,

@@ -42,6 +42,10 @@ class RenderSettings:
     """Linear scale applied before the sRGB curve."""
     ambient: float = 0.0
     """Uniform ambient radiance added to every surface, times its albedo."""
+    noise: float = 0.0
+    """Standard deviation of Gaussian sensor noise on the 8-bit images, as a fraction of
+    full scale (0.02 is about 5 grey levels); seeded per frame, so synthesis stays
+    deterministic. Masks are exact either way."""
 
 
 @dataclass(frozen=True)
@@ -67,7 +71,7 @@ _KNOWN = {
     "camera": {"width", "height", "fov_deg"},
     "orbit": {"views", "radius", "elevation_deg", "target", "up"},
     "bounds": {"min", "max"},
-    "render": {"exposure", "ambient"},
+    "render": {"exposure", "ambient", "noise"},
 }
 
 

@@ -10,6 +10,7 @@ from ..data import images
 from ..data.dataset import Dataset, Frame, write_transforms
 from ..scene.loader import Scene, ground_truth_mesh
 from ..scene.meshes import write_mesh_atomic
+from ..scene.sidecar import RenderSettings
 from .render import CameraRender, render_cameras
 
 #: Rays traced per wavefront; bounds memory (about 1 KiB per ray in flight).
@@ -32,12 +33,15 @@ def frame_paths(camera: int, light: int) -> dict[str, str]:
             "depth_file_path": f"depth/c{camera:04d}.exr"}
 
 
-def _write_camera(root: Path, camera: int, render: CameraRender, exposure: float) -> None:
+def _write_camera(root: Path, camera: int, render: CameraRender,
+                  settings: RenderSettings) -> None:
     images.write_depth(root / frame_paths(camera, 0)["depth_file_path"], render.depth)
     for light in range(render.masks.shape[0]):
         paths = frame_paths(camera, light)
         images.write_mask(root / paths["shadow_mask_path"], render.masks[light])
-        images.write_rgb(root / paths["file_path"], render.rgb[light] * exposure)
+        # Noise seeded per frame: the dataset stays byte-for-byte reproducible.
+        images.write_rgb(root / paths["file_path"], render.rgb[light] * settings.exposure,
+                         noise=settings.noise, seed=(camera, light))
 
 
 def _batches(scene: Scene) -> list[list[int]]:
@@ -79,7 +83,7 @@ def synthesize(scene: Scene, out_dir, progress=None) -> SynthResult:
         pending = []
         for batch in _batches(scene):
             renders = render_cameras(scene, [scene.cameras[k] for k in batch])
-            pending += [pool.submit(_write_camera, root, k, r, scene.render.exposure)
+            pending += [pool.submit(_write_camera, root, k, r, scene.render)
                         for k, r in zip(batch, renders)]
             done += len(batch)
             if progress is not None:

@@ -1,0 +1,131 @@
+#!/usr/bin/env python3
+"""How a fit's time and memory grow with grid resolution, views and image size.
+
+    python scripts/scaling.py                         # all three axes (about 15 min here)
+    python scripts/scaling.py --axis grid --values 32 64 128
+    python scripts/scaling.py --json                  # one JSON line per point
+
+Each point runs in its own process (its peak memory is its own): it loads a bunny
+dataset, carves the hull (48^3), and runs one fit stage at the point's grid
+resolution for a few steps; it reports the set-up time (reading the masks, the
+signed-distance targets, carving), the median time of a step after the first
+(which compiles the kernels), and the peak resident memory. Views and image
+sizes other than the bundled 100 x 128 px are synthesised into
+``runs/scaling/data`` first. A line ``time ~ size^k`` is fitted in log-log to
+each axis; the results go to ``docs/scaling.jsonl`` and a table on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+AXES = {"grid": [32, 64, 96, 128, 192, 256], "views": [25, 50, 100, 200, 400],
+        "image": [32, 64, 128, 256, 512]}
+#: What the other axes are held at.
+BASE = {"grid": 32, "views": 100, "image": 128}
+
+POINT = r"""
+import json, resource, sys, time
+import numpy as np
+from shadowcarve.backend import init
+init("cpu")
+from shadowcarve.data.dataset import load_dataset
+from shadowcarve.fit.carve import carve
+from shadowcarve.fit.config import FitConfig, OptimConfig, Stage, DataConfig
+from shadowcarve.fit.frames import load_frames
+from shadowcarve.fit.trainer import Trainer
+root, res, steps, image = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+t0 = time.perf_counter()
+ds = load_dataset(root)
+frames = load_frames(ds, image, 10)
+stage = Stage(res, 1.0, steps, 0.1)
+cfg = FitConfig(data=DataConfig(image_size=image), stages=(stage,))
+frames.targets(stage.sigma_px)  # what a stage computes first
+hull = carve(frames, ds.lights, ds.receivers, ds.bounds, 48, 20)
+setup = time.perf_counter() - t0
+trainer = Trainer(frames, ds.lights, ds.receivers, ds.bounds, cfg, hull)
+trainer.run_stage(0)
+t = np.diff([0.0] + [r["time"] for r in trainer.history.steps])
+print(json.dumps({"setup_s": setup, "first_step_s": float(t[0]),
+                  "step_s": float(np.median(t[1:])) if len(t) > 1 else float(t[0]),
+                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def dataset(views: int, image: int) -> Path:
+    """The bunny at ``views`` cameras and ``image`` px (synthesised once)."""
+    if (views, image) == (BASE["views"], BASE["image"]):
+        folder = REPO / "data" / "bunny"
+        if not (folder / "transforms.json").is_file():
+            subprocess.run([sys.executable, "-m", "shadowcarve", "synth", "scenes/bunny.xml"],
+                           check=True, cwd=REPO, capture_output=True)
+        return folder
+    folder = REPO / "runs" / "scaling" / "data" / f"bunny_v{views}_s{image}"
+    if not (folder / "transforms.json").is_file():
+        subprocess.run([sys.executable, "-m", "shadowcarve", "synth", "scenes/bunny.xml",
+                        "--views", str(views), "--resolution", str(image), "--out", str(folder)],
+                       check=True, cwd=REPO, capture_output=True)
+    return folder
+
+
+def measure(axis: str, value: int, steps: int) -> dict:
+    point = {**BASE, axis: value}
+    root = dataset(point["views"], point["image"])
+    start = time.perf_counter()
+    done = subprocess.run([sys.executable, "-c", POINT, str(root), str(point["grid"]),
+                           str(steps), str(point["image"])], capture_output=True, text=True,
+                          cwd=REPO, check=False)
+    if done.returncode != 0:
+        return {"axis": axis, **point, "error": done.stderr.strip().splitlines()[-1:]}
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    return {"axis": axis, **point, **out, "process_s": time.perf_counter() - start}
+
+
+def exponent(rows: list[dict], axis: str, key: str) -> float | None:
+    pts = [(r[axis], r[key]) for r in rows if r.get("axis") == axis and key in r]
+    if len(pts) < 2:
+        return None
+    x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--axis", choices=sorted(AXES), nargs="+", default=sorted(AXES))
+    parser.add_argument("--values", type=int, nargs="+", help="points of a single --axis")
+    parser.add_argument("--steps", type=int, default=5, help="fit steps per point")
+    parser.add_argument("--json", action="store_true", help="print one JSON line per point")
+    parser.add_argument("--out", default=str(REPO / "docs" / "scaling.jsonl"))
+    args = parser.parse_args()
+    rows = []
+    for axis in args.axis:
+        for value in (args.values if args.values else AXES[axis]):
+            rows.append(measure(axis, value, args.steps))
+            print(json.dumps(rows[-1]) if args.json else rows[-1], file=sys.stderr, flush=True)
+    Path(args.out).write_text("".join(json.dumps(r) + "\n" for r in rows))
+    print("| axis | grid | views | image px | set-up s | step s | peak MB |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        if "error" in r:
+            print(f"| {r['axis']} | {r['grid']} | {r['views']} | {r['image']} | failed: "
+                  f"{r['error']} | | |")
+            continue
+        print(f"| {r['axis']} | {r['grid']} | {r['views']} | {r['image']} | {r['setup_s']:.1f} | "
+              f"{r['step_s']:.3f} | {r['peak_mb']:.0f} |")
+    for axis in args.axis:
+        parts = [f"{key} ~ {axis}^{k:.2f}" for key in ("setup_s", "step_s", "peak_mb")
+                 if (k := exponent(rows, axis, key)) is not None]
+        print(f"\n{axis}: " + ", ".join(parts))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,55 @@
+"""The study scripts run (their quick modes) and their helpers are right."""
+
+import csv
+import importlib.util
+import subprocess
+import sys
+
+import pytest
+
+from .conftest import REPO
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_pareto_keeps_only_runs_nothing_beats():
+    avt = load("accuracy_vs_time")
+    rows = [{"name": n, "fit_s": t, "volumetric_iou": q}
+            for n, t, q in [("a", 10, 0.5), ("b", 5, 0.6), ("c", 20, 0.7), ("d", 30, 0.65),
+                            ("e", 5, 0.4)]]
+    assert [r["name"] for r in avt.pareto(rows)] == ["b", "c"]
+
+
+def test_every_sweep_configuration_is_a_valid_config():
+    from shadowcarve.fit.config import PRESETS, merge
+
+    avt = load("accuracy_vs_time")
+    for knob, value, overrides in avt.full_sweep() + avt.quick_sweep():
+        merge(PRESETS["default"], overrides, f"{knob}={value}")
+
+
+def test_quick_sweep_runs_end_to_end(tmp_path):
+    done = subprocess.run([sys.executable, "scripts/accuracy_vs_time.py", "--quick",
+                           "--scenes", "cuboid", "--out", str(tmp_path)],
+                          cwd=REPO, capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    with open(tmp_path / "accuracy_vs_time.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["name"] for r in rows] == ["base=quick", "resolution=16", "shadow_test=depth"]
+    assert all(0 < float(r["volumetric_iou"]) <= 1 and float(r["fit_s"]) > 0 for r in rows)
+    assert (tmp_path / "accuracy_vs_time.png").stat().st_size > 10_000
+    assert "cuboid frontier:" in done.stdout
+
+
+@pytest.mark.slow
+def test_scaling_measures_a_point(tmp_path):
+    done = subprocess.run([sys.executable, "scripts/scaling.py", "--axis", "grid", "--values",
+                           "8", "16", "--steps", "2", "--out", str(tmp_path / "s.jsonl")],
+                          cwd=REPO, capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    assert "grid: setup_s ~ grid^" in done.stdout
