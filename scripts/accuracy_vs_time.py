@@ -72,7 +72,10 @@ def full_sweep() -> list[tuple[str, str, dict]]:
                                        "stages": stages(DEFAULT, scale=2.0)}),
              ("combined", "img128+x4+b16k", {"data": {"image_size": 128},
                                              "optim": {"rays_per_batch": 16384},
-                                             "stages": stages(DEFAULT, scale=4.0)})]
+                                             "stages": stages(DEFAULT, scale=4.0)}),
+             ("combined", "res64+x4+b16k", {"optim": {"rays_per_batch": 16384},
+                                            "stages": stages(DEFAULT[:2] + [(64, 1.0, 150, 0.1)],
+                                                             scale=4.0)})]
     return runs
 
 
@@ -81,7 +84,8 @@ def small_sweep() -> list[tuple[str, str, dict]]:
     keep = {("base", "default"), ("resolution", "16"), ("resolution", "64"),
             ("iterations", "x0.5"), ("iterations", "x2"), ("image_size", "32"),
             ("image_size", "96"), ("views", "25"), ("shadow_test", "depth"), ("seed", "1"),
-            ("seed", "2"), ("preset", "quick"), ("preset", "best")}
+            ("seed", "2"), ("preset", "quick"), ("preset", "best"), ("stages", "2"),
+            ("rays_per_batch", "16384")}
     return [r for r in full_sweep() if (r[0], r[1]) in keep]
 
 

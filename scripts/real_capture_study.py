@@ -87,7 +87,34 @@ def photos_part(out: Path, preset: str) -> dict:
             shadowcarve("import", str(data), "--out", str(target), *common, *extra)
         rows[name] = fit(target, out / target.name, preset)
         rows[name]["mask_agreement"] = mask_agreement(data, target)
+    # The COLMAP path: the same poses as a COLMAP model with sparse points like
+    # COLMAP's (on the bunny, the floor, and far clutter); floor and bounds estimated.
+    target = out / "data" / "imported_colmap"
+    if not (target / "transforms.json").is_file():
+        model = out / "data" / "colmap" / "sparse" / "0"
+        write_model(data, model, data / meta["gt_mesh_path"])
+        shadowcarve("import", str(model), "--images", str(data / "images"), "--out",
+                    str(target), "--light", *light, "--gt-mesh", str(data / meta["gt_mesh_path"]))
+    rows["imported via COLMAP, floor and bounds estimated"] = {
+        **fit(target, out / target.name, preset), "mask_agreement": mask_agreement(data, target)}
     return rows
+
+
+def write_model(data: Path, model: Path, gt_mesh: Path, seed: int = 0) -> None:
+    """``data``'s poses as a COLMAP model with synthetic sparse points."""
+    import trimesh
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from shadowcarve.data.capture import read_nerfstudio, write_colmap
+
+    rng = np.random.default_rng(seed)
+    poses = read_nerfstudio(data)
+    surface = trimesh.load(gt_mesh, force="mesh").sample(800, seed=seed)
+    r, a = 3.0 * np.sqrt(rng.random(1500)), rng.uniform(0, 2 * np.pi, 1500)
+    floor = np.c_[r * np.cos(a), np.zeros(1500), r * np.sin(a)]
+    clutter = rng.normal(size=(100, 3)) * 6.0 + [0.0, 3.0, 0.0]
+    poses.points = np.r_[surface, floor, clutter] + rng.normal(0.0, 0.003, (2400, 3))
+    write_colmap(poses, model)
 
 
 def light_part(out: Path, preset: str, seed: int = 0) -> dict:

@@ -130,7 +130,8 @@ def cmd_import(args: argparse.Namespace) -> int:
                        light_frame=None if args.light else args.light_frame,
                        light_position=tuple(args.light) if args.light else None,
                        skip_frames=args.skip_frames, floor=floor,
-                       bounds=[args.bounds[:3], args.bounds[3:]] if args.bounds else None,
+                       bounds=[args.bounds[:3], args.bounds[3:]] if args.bounds
+                       else ("none" if args.no_bounds else "auto"),
                        falloff=not args.no_falloff,
                        gt_mesh=Path(args.gt_mesh) if args.gt_mesh else None)
     if cfg.gt_mesh is not None and not cfg.gt_mesh.is_file():
@@ -222,7 +223,10 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("--floor", nargs="+", default=["auto"], metavar="F",
                      help="auto (plane fitted to COLMAP points), none, or NX NY NZ D")
     imp.add_argument("--bounds", type=float, nargs=6, metavar="B",
-                     help="reconstruction box XMIN YMIN ZMIN XMAX YMAX ZMAX (default: carved)")
+                     help="reconstruction box XMIN YMIN ZMIN XMAX YMAX ZMAX (default: the box "
+                     "of COLMAP's points on the object; without points the fit carves one)")
+    imp.add_argument("--no-bounds", action="store_true",
+                     help="write no bounds even with COLMAP points (the fit carves them)")
     imp.add_argument("--no-falloff", action="store_true",
                      help="threshold the raw photos (default: divide by the light's fall-off "
                      "across the floor first)")

@@ -7,7 +7,7 @@ import pytest
 
 from shadowcarve.cameras import Intrinsics, look_at
 from shadowcarve.cli import main
-from shadowcarve.data.capture import OPENCV_TO_OPENGL, read_colmap, read_nerfstudio
+from shadowcarve.data.capture import read_colmap, read_nerfstudio, write_colmap
 from shadowcarve.data.dataset import load_dataset
 from shadowcarve.data.importer import (
     ImportConfig,
@@ -130,34 +130,20 @@ def test_nerfstudio_import_gives_masks_close_to_the_exact_ones(photos, tmp_path)
         assert np.allclose(a.c2w, b.c2w)
 
 
-def write_colmap(photos, folder):
-    """A COLMAP model (PINHOLE cameras, world-to-camera poses, sparse floor and ball points)."""
-    import pycolmap
-
-    meta = json.loads((photos / "transforms.json").read_text())
-    rec = pycolmap.Reconstruction()
-    cam = pycolmap.Camera.create_from_model_name(1, "PINHOLE", 1.0, meta["w"], meta["h"])
-    cam.params = [meta["fl_x"], meta["fl_y"], meta["cx"], meta["cy"]]
-    rec.add_camera_with_trivial_rig(cam)
-    for i, frame in enumerate(meta["frames"]):
-        w2c = np.linalg.inv(np.array(frame["transform_matrix"]) @ OPENCV_TO_OPENGL)
-        pose = pycolmap.Rigid3d(pycolmap.Rotation3d(w2c[:3, :3]), w2c[:3, 3])
-        rec.add_image_with_trivial_frame(
-            pycolmap.Image(name=frame["file_path"].split("/")[-1], camera_id=1, image_id=i + 1),
-            pose)
+def write_model(photos, folder):
+    """The photos' poses as a COLMAP model, with sparse points on the floor and the ball."""
+    poses = read_nerfstudio(photos)
     rng = np.random.default_rng(0)
-    for p in np.c_[rng.uniform(-1.5, 1.5, 200), np.zeros(200), rng.uniform(-1.5, 1.5, 200)]:
-        rec.add_point3D(p, pycolmap.Track())
-    for _ in range(60):
-        v = rng.normal(size=3)
-        rec.add_point3D(np.array([0, 0.5, 0]) + 0.3 * v / np.linalg.norm(v), pycolmap.Track())
-    folder.mkdir(parents=True)
-    rec.write(str(folder))
-    return meta
+    floor = np.c_[rng.uniform(-1.5, 1.5, 200), np.zeros(200), rng.uniform(-1.5, 1.5, 200)]
+    v = rng.normal(size=(60, 3))
+    ball = np.array([0, 0.5, 0]) + 0.3 * v / np.linalg.norm(v, axis=1, keepdims=True)
+    poses.points = np.r_[floor, ball]
+    write_colmap(poses, folder)
+    return json.loads((photos / "transforms.json").read_text())
 
 
 def test_colmap_import_light_from_the_first_photo_and_floor_from_points(photos, tmp_path):
-    meta = write_colmap(photos, tmp_path / "sparse" / "0")
+    meta = write_model(photos, tmp_path / "sparse" / "0")
     poses = read_colmap(tmp_path / "sparse" / "0", photos / "images")
     first = np.array(meta["frames"][0]["transform_matrix"])
     assert np.allclose(poses.c2w[0], first, atol=1e-6)
@@ -169,6 +155,11 @@ def test_colmap_import_light_from_the_first_photo_and_floor_from_points(photos, 
     assert np.allclose(ds.lights[0].position, first[:3, 3], atol=1e-5)
     floor = ds.receivers[0]
     assert floor.normal[1] > 0.999 and abs(floor.center[1]) < 1e-6
+    # Bounds from the points on the ball (radius 0.3 at y = 0.5), down to the floor.
+    lo, hi = np.array(ds.bounds.lo), np.array(ds.bounds.hi)
+    ball_lo, ball_hi = np.array([-0.3, 0.0, -0.3]), np.array([0.3, 0.8, 0.3])
+    assert np.all(lo <= ball_lo + 0.02) and np.all(hi >= ball_hi - 0.02)
+    assert np.all(lo >= ball_lo - 0.15) and np.all(hi <= ball_hi + 0.15)
 
 
 def test_import_refuses_bad_input_in_one_line(photos, tmp_path, capsys):

@@ -84,6 +84,33 @@ def read_colmap(model_dir, images_dir) -> CapturePoses:
                         points=points if len(points) else None)
 
 
+def write_colmap(poses: CapturePoses, model_dir) -> None:
+    """Write posed photos as a COLMAP model (PINHOLE cameras), the inverse of :func:`read_colmap`.
+
+    For synthetic studies of the COLMAP path; image names are the photos' file names
+    and ``poses.points`` become ``points3D`` (without tracks).
+    """
+    import pycolmap
+
+    rec = pycolmap.Reconstruction()
+    cameras: dict[Intrinsics, int] = {}
+    for i, (path, c2w, intr) in enumerate(zip(poses.images, poses.c2w, poses.intrinsics)):
+        if intr not in cameras:
+            cameras[intr] = len(cameras) + 1
+            cam = pycolmap.Camera.create_from_model_name(cameras[intr], "PINHOLE", 1.0,
+                                                         intr.w, intr.h)
+            cam.params = [intr.fl_x, intr.fl_y, intr.cx, intr.cy]
+            rec.add_camera_with_trivial_rig(cam)
+        w2c = np.linalg.inv(np.asarray(c2w) @ OPENCV_TO_OPENGL)
+        image = pycolmap.Image(name=Path(path).name, camera_id=cameras[intr], image_id=i + 1)
+        rec.add_image_with_trivial_frame(
+            image, pycolmap.Rigid3d(pycolmap.Rotation3d(w2c[:3, :3]), w2c[:3, 3]))
+    for p in (poses.points if poses.points is not None else []):
+        rec.add_point3D(np.asarray(p, float), pycolmap.Track())
+    Path(model_dir).mkdir(parents=True, exist_ok=True)
+    rec.write(str(model_dir))
+
+
 def read_nerfstudio(path) -> CapturePoses:
     """Read a nerfstudio ``transforms.json`` (OpenGL camera-to-world, pinhole intrinsics).
 

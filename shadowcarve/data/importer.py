@@ -8,8 +8,11 @@ What the photos cannot say is supplied or estimated here:
   not used as views.
 - the **floor**: a plane fitted by RANSAC to COLMAP's sparse points (the dominant
   plane of a table-top capture), or given as ``n . x + d = 0``, or none.
+- the **bounds**: the box of COLMAP's sparse points that stand on the floor and that
+  most photos see (the object in the middle of every view), or given, or none (the
+  fit then carves a box from the masks, which with one light is loose).
 - the **scale** is the poses' own (COLMAP's is arbitrary): nothing in a fit depends
-  on it, since the bounds are carved from the data and all lengths are in voxels.
+  on it, since all lengths are relative to the bounds and in voxels.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cameras import pixel_rays
+from ..cameras import pixel_rays, project
 from ..elements import Bounds, Light, Receiver
 from ..errors import DatasetError
 from . import images
@@ -49,8 +52,10 @@ class ImportConfig:
     """First photos (in name order) not used as views; default: the light photo, if any."""
     floor: str | tuple[float, float, float, float] = "auto"
     """``"auto"`` (RANSAC on the sparse points), ``"none"``, or (nx, ny, nz, d)."""
-    bounds: list | None = None
-    """Reconstruction box ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]``; default: carved."""
+    bounds: str | list = "auto"
+    """Reconstruction box ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]``; ``"auto"``: the box of
+    the sparse points above the floor that most photos see (none without points, and
+    the fit carves one); ``"none"``: let the fit carve it."""
     falloff: bool = True
     """With a floor, divide each photo by the light's irradiance on the floor (cos / r^2)
     before thresholding: a flashlight's fall-off darkens far floor like a shadow."""
@@ -105,6 +110,40 @@ def floor_receiver(normal, d: float, cameras: np.ndarray) -> Receiver:
     v = np.cross(normal, u)
     size = FLOOR_EXTENT * float(np.max(np.linalg.norm(cameras - centre, axis=1)))
     return Receiver(name="floor", center=centre, axis_u=u * size, axis_v=v * size)
+
+
+#: A sparse point belongs to the object when at least this fraction of the photos see it.
+SEEN_BY = 0.5
+#: Margin of the point-derived bounds, as a fraction of their largest extent.
+POINTS_MARGIN = 0.1
+
+
+def points_bounds(poses: CapturePoses, floor: Receiver | None) -> Bounds | None:
+    """The box of the sparse points on the object: above the floor, inside most photos.
+
+    The box reaches down to the floor (the object stands on it) and is grown by
+    :data:`POINTS_MARGIN`. None when there are too few such points (fewer than 10).
+    """
+    if poses.points is None:
+        return None
+    pts = poses.points
+    if floor is not None:
+        lo, hi = np.percentile(pts, [5, 95], axis=0)
+        height = (pts - np.asarray(floor.center)) @ floor.normal
+        pts = pts[height > 0.01 * float(np.linalg.norm(hi - lo))]
+    seen = np.zeros(len(pts))
+    for c2w, intr in zip(poses.c2w, poses.intrinsics):
+        uv = project(intr, c2w, pts)
+        with np.errstate(invalid="ignore"):
+            seen += (uv[:, 0] >= 0) & (uv[:, 0] < intr.w) & (uv[:, 1] >= 0) & (uv[:, 1] < intr.h)
+    pts = pts[seen >= SEEN_BY * len(poses.c2w)]
+    if len(pts) < 10:
+        return None
+    if floor is not None:  # down to the object's footprint on the floor
+        height = (pts - np.asarray(floor.center)) @ floor.normal
+        pts = np.concatenate([pts, pts - height[:, None] * floor.normal])
+    lo, hi = np.percentile(pts, [1, 99], axis=0)
+    return Bounds.around(lo, hi, POINTS_MARGIN)
 
 
 def floor_irradiance(intr, c2w: np.ndarray, floor: Receiver, light: Light) -> np.ndarray:
@@ -208,8 +247,11 @@ def import_capture(poses: CapturePoses, cfg: ImportConfig, out, progress=None) -
     if cfg.gt_mesh is not None:
         gt_path = "gt_mesh" + Path(cfg.gt_mesh).suffix
         shutil.copyfile(cfg.gt_mesh, root / gt_path)
+    if cfg.bounds == "auto":
+        bounds = points_bounds(poses, receivers[0] if receivers else None)
+    else:
+        bounds = None if cfg.bounds == "none" else Bounds.from_json(cfg.bounds)
     dataset = Dataset(root=root, intrinsics=frames[0].intrinsics, lights=[light], frames=frames,
-                      bounds=Bounds.from_json(cfg.bounds) if cfg.bounds is not None else None,
-                      receivers=receivers, gt_mesh_path=gt_path)
+                      bounds=bounds, receivers=receivers, gt_mesh_path=gt_path)
     write_transforms(dataset)
     return dataset

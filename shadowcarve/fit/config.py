@@ -116,19 +116,19 @@ class FitConfig:
     each stage. Evaluation time is not counted in the recorded training time."""
 
 
-# Measured (docs/results.md): a 64^3 stage after 32^3 lowered held-out mask IoU and
-# volumetric IoU on every scene tried (bunny 0.52 -> 0.44 with 8 lights), so the presets
-# refine at 32^3 with a sharper sigma instead.
+# Set from the measurements in docs/accuracy_vs_time.md (bunny, cuboid, ECCV letters):
+# quick is the fastest point of every scene's frontier; default is on or within the
+# seed-to-seed spread of it; best (default with twice the rays per step) has lower
+# Chamfer distance, higher F-score and held-out mask IoU than default on all three at
+# about 1.4x the fit time. More iterations, finer grids (48^3, 64^3) and larger images
+# lowered volumetric IoU there, so no preset uses them.
+_DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 200, 0.2), Stage(32, 1.0, 150, 0.1))
 PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(image_size=48), carve=CarveConfig(resolution=32),
                        stages=(Stage(16, 2.0, 80, 0.3), Stage(32, 1.0, 80, 0.2))),
-    "default": FitConfig(carve=CarveConfig(resolution=48),
-                         stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 200, 0.2),
-                                 Stage(32, 1.0, 150, 0.1))),
-    "best": FitConfig(data=DataConfig(image_size=96), carve=CarveConfig(resolution=64),
-                      optim=OptimConfig(rays_per_batch=16384),
-                      stages=(Stage(16, 4.0, 200, 0.3), Stage(32, 2.0, 300, 0.2),
-                              Stage(32, 1.0, 300, 0.1))),
+    "default": FitConfig(carve=CarveConfig(resolution=48), stages=_DEFAULT_STAGES),
+    "best": FitConfig(carve=CarveConfig(resolution=48), optim=OptimConfig(rays_per_batch=16384),
+                      stages=_DEFAULT_STAGES),
 }
 
 
