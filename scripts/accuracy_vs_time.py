@@ -143,23 +143,26 @@ def plot_frontier(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
-    fig, axes = plt.subplots(1, len(scenes), figsize=(5.5 * len(scenes), 4.5), squeeze=False)
+    knobs = list(dict.fromkeys(r["knob"] for r in rows))
+    colours = {k: plt.cm.tab20(i % 20) for i, k in enumerate(knobs)}
+    fig, axes = plt.subplots(1, len(scenes), figsize=(5.5 * len(scenes), 5.0), squeeze=False)
     for ax, scene in zip(axes[0], scenes):
         mine = [r for r in rows if r["scene"] == scene and r["volumetric_iou"] is not None]
-        for knob in dict.fromkeys(r["knob"] for r in mine):
+        for knob in knobs:
             pts = [r for r in mine if r["knob"] == knob]
-            ax.scatter([r["fit_s"] for r in pts], [r["volumetric_iou"] for r in pts], label=knob)
+            ax.scatter([r["fit_s"] for r in pts], [r["volumetric_iou"] for r in pts],
+                       color=colours[knob], label=knob if ax is axes[0][0] else None)
             for r in pts:
                 ax.annotate(r["value"], (r["fit_s"], r["volumetric_iou"]), fontsize=7,
                             xytext=(3, 3), textcoords="offset points")
         front = pareto(mine)
         ax.step([r["fit_s"] for r in front], [r["volumetric_iou"] for r in front], where="post",
-                color="k", lw=1, label="Pareto frontier")
+                color="k", lw=1, label="Pareto frontier" if ax is axes[0][0] else None)
         ax.set_xscale("log")
         ax.set(title=scene, xlabel="fit time (s, log)", ylabel="volumetric IoU")
         ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
+    fig.legend(loc="lower center", ncol=len(knobs) + 1, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)

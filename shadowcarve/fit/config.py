@@ -117,7 +117,9 @@ class FitConfig:
 
 
 # Set from the measurements in docs/accuracy_vs_time.md (bunny, cuboid, ECCV letters):
-# quick is the fastest point of every scene's frontier; default is on or within the
+# quick is default's schedule cut where its anytime curve flattens (with 48 px images
+# and 32^3 carving): lower Chamfer than the earlier quick on all three scenes and higher
+# IoU on two, in about the same time; default is on or within the
 # seed-to-seed spread of it; best (default with twice the rays per step) has lower
 # Chamfer distance, higher F-score and held-out mask IoU than default on all three at
 # about 1.4x the fit time. More iterations, finer grids (48^3, 64^3) and larger images
@@ -125,7 +127,7 @@ class FitConfig:
 _DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 200, 0.2), Stage(32, 1.0, 150, 0.1))
 PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(image_size=48), carve=CarveConfig(resolution=32),
-                       stages=(Stage(16, 2.0, 80, 0.3), Stage(32, 1.0, 80, 0.2))),
+                       stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),
     "default": FitConfig(carve=CarveConfig(resolution=48), stages=_DEFAULT_STAGES),
     "best": FitConfig(carve=CarveConfig(resolution=48), optim=OptimConfig(rays_per_batch=16384),
                       stages=_DEFAULT_STAGES),
