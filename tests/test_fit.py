@@ -80,11 +80,14 @@ def test_sphere_is_recovered(tmp_path):
 
     The fit issue asks for IoU >= 0.9 here; this asserts what the method reaches
     today (measured 0.64; carving alone 0.60), so that a regression shows. See
-    docs/results.md.
+    docs/results.md. The schedule is its own (sigma 2 -> 1 px, 80 + 80 steps): the
+    quick preset's sigma of 3 px is coarse for 32 px images (it reaches 0.35 here).
     """
     data = sphere_dataset(tmp_path)
-    cfg = merge(PRESETS["quick"], {"data": {"image_size": 32}, "carve": {"resolution": 32}},
-                "test")
+    stages = [{"resolution": 16, "sigma_px": 2.0, "iterations": 80, "lr": 0.3},
+              {"resolution": 32, "sigma_px": 1.0, "iterations": 80, "lr": 0.2}]
+    cfg = merge(PRESETS["quick"], {"data": {"image_size": 32}, "carve": {"resolution": 32},
+                                   "stages": stages}, "test")
     metrics = run_fit(data, tmp_path / "run", cfg)
     assert metrics["fit"]["volumetric_iou"] >= 0.6
     assert metrics["fit"]["volumetric_iou"] > metrics["carve"]["volumetric_iou"]
