@@ -91,6 +91,10 @@ def cmd_fit(args: argparse.Namespace) -> int:
     summary = metrics.get("fit", metrics["carve"])
     shown = ", ".join(f"{k} {v:.3f}" for k, v in summary.items())
     print(f"wrote {out}/report.md in {metrics['time']['total_s']:.1f} s: {shown}")
+    if metrics["bounds_from"] == "carve":
+        print(f"note: the bounds were carved from the masks ({metrics['bounds']}); with few "
+              "lights they are loose, which costs accuracy: give bounds if you know them "
+              "(docs/real_captures.md)", file=sys.stderr)
     return 0
 
 
@@ -145,6 +149,10 @@ def cmd_import(args: argparse.Namespace) -> int:
     print(f"wrote {args.out}/transforms.json: {len(ds.frames)} views, light at "
           f"{tuple(round(x, 3) for x in ds.lights[0].position)}, "
           f"{'a floor' if ds.receivers else 'no floor'} in {time.perf_counter() - start:.1f} s")
+    if ds.bounds is None:
+        print("note: no bounds (no sparse points to take them from): the fit will carve a box "
+              "from the masks, which with one light is loose and can ruin the fit; give "
+              "--bounds if you know them (docs/real_captures.md)", file=sys.stderr)
     return 0
 
 

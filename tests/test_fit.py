@@ -162,3 +162,29 @@ def test_views_and_eval_every(tiny, tmp_path):
     assert [e["step"] for e in evals] == [1, 2, 3]
     times = [e["time"] for e in evals]
     assert times == sorted(times) and all("volumetric_iou" in e for e in evals)
+
+
+def test_outline_pixels_all_see_the_object(tmp_path):
+    """Every pixel marked as certainly seeing the object does see the sphere (exact rays)."""
+    from shadowcarve.data.dataset import load_dataset
+    from shadowcarve.fit.carve import carve
+    from shadowcarve.fit.frames import load_frames
+    from shadowcarve.fit.pipeline import clip_to_receivers
+    from shadowcarve.fit.silhouette import object_pixels
+
+    one = '<emitter type="point"><point name="position" x="1.5" y="3" z="1"/></emitter>'
+    ds = load_dataset(sphere_dataset(tmp_path, views=24, size=32, lights=one))
+    frames = load_frames(ds, 32, 10)
+    bounds = clip_to_receivers(ds.bounds, ds, frames)
+    hull = carve(frames, ds.lights, ds.receivers, bounds, 32, 20)
+    marked = object_pixels(frames, ds.receivers, bounds, hull)
+    origins, directions = frames.rays()
+    rays = (frames.frame_camera[:, None] * frames.n_pixels
+            + np.arange(frames.n_pixels)).reshape(marked.shape)[marked]
+    # Ray-sphere test against the ball of radius 0.4 at (0, 0.5, 0).
+    oc = origins[rays] - np.array([0.0, 0.5, 0.0])
+    b = np.sum(oc * directions[rays], axis=1)
+    disc = b**2 - (np.sum(oc**2, axis=1) - 0.4**2)
+    assert marked.sum() > 20
+    assert np.all(disc > 0)
+    assert not marked[~frames.train].any()

@@ -185,3 +185,10 @@ def test_sensor_noise_is_seeded_and_leaves_masks_exact(photos, tmp_path):
     from shadowcarve.data.images import read_rgb
     diff = read_rgb(photos / "images" / name).astype(float) - read_rgb(quiet / "images" / name)
     assert 3.0 < diff.std() < 7.0  # 0.02 of full scale is 5.1 levels (less where clipped)
+
+
+def test_import_without_bounds_says_so(photos, tmp_path, capsys):
+    assert main(["import", str(photos), "--out", str(tmp_path / "d"), "--light", "0.8", "2.5",
+                 "0.5", "--floor", "0", "1", "0", "0"]) == 0
+    assert "note: no bounds" in capsys.readouterr().err
+    assert load_dataset(tmp_path / "d").bounds is None

@@ -109,6 +109,17 @@ def _camera_pass(occ, free, carved, origin, direction, dark, t_stop, bounds, res
     return met
 
 
+def hull_met(occ, origin, direction, t_stop, bounds: Bounds, res: int):
+    """Whether each camera ray meets an occupied voxel of ``occ`` before ``t_stop`` (mi.Bool)."""
+    import mitsuba as mi
+
+    n = dr.width(origin)
+    none = dr.zeros(mi.Float, res**3)
+    return _camera_pass(occ, none, dr.zeros(mi.Float, res**3), origin, direction,
+                        dr.zeros(mi.Bool, n), t_stop, bounds, res,
+                        DensityGrid(bounds, res).voxel_size / 2)
+
+
 def certain_pixels(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lit, dark) pixels whose 3 x 3 neighbourhood is uniformly lit or dark, bool (F, h, w)."""
     dark = masks > 0.5

@@ -85,6 +85,12 @@ class Trainer:
         self.origins = mi.Point3f(*origins.T.astype(f32))
         self.directions = mi.Vector3f(*directions.T.astype(f32))
         self.train_lights = [int(i) for i in np.unique(frames.frame_light[frames.train])]
+        self.objects = None
+        if cfg.reg.silhouette > 0 and hull is not None:
+            from .silhouette import object_pixels
+
+            self.objects = mi.Float(object_pixels(frames, receivers, bounds, hull)
+                                    .ravel().astype(f32))
         self.history = History()
         self.grid: DensityGrid | None = None
         self.adam: Adam | None = None
@@ -150,6 +156,9 @@ class Trainer:
             loss += reg.binary * regularizers.binary(sigma, grid.voxel_size)
         if reg.sparsity > 0:
             loss += reg.sparsity * regularizers.sparsity(sigma, grid.voxel_size)
+        if self.objects is not None:
+            seen = dr.gather(mi.Float, self.objects, tgt_idx)
+            loss += reg.silhouette * dr.mean(seen * dr.square(1.0 - pred.opacity))
         dr.backward(loss)
         grad = dr.grad(grid.raw)
         if allowed is not None:
