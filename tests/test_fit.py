@@ -177,7 +177,7 @@ def test_outline_pixels_all_see_the_object(tmp_path):
     frames = load_frames(ds, 32, 10)
     bounds = clip_to_receivers(ds.bounds, ds, frames)
     hull = carve(frames, ds.lights, ds.receivers, bounds, 32, 20)
-    marked = object_pixels(frames, ds.receivers, bounds, hull)
+    marked = object_pixels(frames, ds.lights, ds.receivers, bounds, hull)
     origins, directions = frames.rays()
     rays = (frames.frame_camera[:, None] * frames.n_pixels
             + np.arange(frames.n_pixels)).reshape(marked.shape)[marked]

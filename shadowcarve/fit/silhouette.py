@@ -2,7 +2,8 @@
 
 A pixel whose ray reaches the floor through space that carving proved empty sees
 the floor point itself, so its mask value *is* that floor point's shadow state.
-Collect those direct observations on a grid over the floor (per light). Another
+Collect those direct observations on a grid over the floor (per light); a floor
+point whose path to the light avoids the carved hull is lit as well, observed or not. Another
 camera's pixel whose ray ends at a floor cell of known state, and whose mask
 disagrees with it — a lit pixel in front of shadowed floor, a dark pixel in front
 of lit floor — cannot be seeing the floor: its ray meets the object first. Those
@@ -53,6 +54,12 @@ class FloorGrid:
         p = points - self.centre
         return np.stack([p @ self.u, p @ self.v], axis=1)
 
+    def centres(self) -> np.ndarray:
+        """World positions of the cell centres, shape (cells, 3), in flat-index order."""
+        i, j = np.meshgrid(np.arange(self.shape[0]), np.arange(self.shape[1]), indexing="ij")
+        ab = self.lo + (np.stack([i.ravel(), j.ravel()], axis=1) + 0.5) * self.cell
+        return self.centre + ab[:, :1] * self.u + ab[:, 1:] * self.v
+
     def cells(self, points: np.ndarray):
         """Flat cell index of each point and whether it is on the grid, (N,) each."""
         ij = np.floor((self.local(points) - self.lo) / self.cell).astype(np.int64)
@@ -79,13 +86,32 @@ def _floor_rays(frames: FrameSet, sel: np.ndarray, receivers, hull, bounds):
     return points, hit, np.asarray(met)
 
 
-def object_pixels(frames: FrameSet, receivers: list[Receiver], bounds: Bounds,
+def lit_by_empty_space(grid: FloorGrid, light, hull: np.ndarray, bounds: Bounds) -> np.ndarray:
+    """Floor cells whose path to the light avoids the carved hull: certainly lit, bool grid."""
+    import mitsuba as mi
+
+    points = grid.centres()
+    if light.type == "directional":
+        to_light = np.broadcast_to(-np.asarray(light.direction), points.shape)
+        length = np.full(len(points), np.inf)
+    else:
+        diff = np.asarray(light.position) - points
+        length = np.linalg.norm(diff, axis=1)
+        to_light = diff / length[:, None]
+    f32 = np.float32
+    met = hull_met(mi.Float(hull.ravel().astype(f32)), mi.Point3f(*points.T.astype(f32)),
+                   mi.Vector3f(*np.ascontiguousarray(to_light).T.astype(f32)),
+                   mi.Float(length.astype(f32)), bounds, hull.shape[0])
+    return ~np.asarray(met).reshape(grid.shape)
+
+
+def object_pixels(frames: FrameSet, lights, receivers: list[Receiver], bounds: Bounds,
                   hull: np.ndarray) -> np.ndarray:
     """Working pixels that certainly see the object, bool (F, h, w).
 
     Parameters
     ----------
-    frames, receivers, bounds
+    frames, lights, receivers, bounds
         The data (one receiver: the floor; with none or several, nothing is marked).
     hull : numpy.ndarray
         The carved hull over ``bounds``, bool [z, y, x].
@@ -106,7 +132,10 @@ def object_pixels(frames: FrameSet, receivers: list[Receiver], bounds: Bounds,
                   .reshape(grid.shape) for state in (lit, dark)]
         # A cell is known when it and its neighbours saw only one state.
         lit_n, dark_n = (ndimage.convolve(c.astype(float), box, mode="constant") for c in counts)
-        known_lit, known_dark = (lit_n > 0) & (dark_n == 0), (dark_n > 0) & (lit_n == 0)
+        # Lit is also known where the light path avoids the hull (carved-empty space).
+        free = lit_by_empty_space(grid, lights[light], hull, bounds)
+        known_lit = ((lit_n > 0) | free) & (dark_n == 0)
+        known_dark = (dark_n > 0) & (lit_n == 0) & ~free
         flat_lit, flat_dark = known_lit.ravel()[cell], known_dark.ravel()[cell]
         seen = hit & on_grid & met
         disagree = seen & ((lit & flat_dark) | (dark & flat_lit))

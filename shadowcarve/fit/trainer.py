@@ -89,7 +89,7 @@ class Trainer:
         if cfg.reg.silhouette > 0 and hull is not None:
             from .silhouette import object_pixels
 
-            self.objects = mi.Float(object_pixels(frames, receivers, bounds, hull)
+            self.objects = mi.Float(object_pixels(frames, lights, receivers, bounds, hull)
                                     .ravel().astype(f32))
         self.history = History()
         self.grid: DensityGrid | None = None
