@@ -188,3 +188,13 @@ def test_outline_pixels_all_see_the_object(tmp_path):
     assert marked.sum() > 20
     assert np.all(disc > 0)
     assert not marked[~frames.train].any()
+
+
+def test_mesh_level_follows_the_configured_optical_depth(tiny, tmp_path):
+    base = run_fit(tiny, tmp_path / "a", shrunk("quick"))
+    cfg = merge(shrunk("quick"), {"mesh": {"surface_optical_depth": 0.1}}, "test")
+    lower = run_fit(tiny, tmp_path / "b", cfg)
+    assert lower["density_level"] == pytest.approx(base["density_level"] * 0.1 / np.log(2))
+    assert lower["surface_optical_depth"] == 0.1
+    with pytest.raises(ShadowcarveError):
+        merge(shrunk("quick"), {"mesh": {"surface_optical_depth": 0.0}}, "test")

@@ -95,6 +95,17 @@ class RegConfig:
 
 
 @dataclass(frozen=True)
+class MeshConfig:
+    """Where the mesh is cut from the fitted density."""
+
+    surface_optical_depth: float = 0.6931471805599453
+    """Optical depth of one voxel length at the surface: the mesh is the level set
+    ``sigma * h = surface_optical_depth`` (default ln 2: one voxel absorbs half the
+    light). A fixed rule, not picked per object; docs/results.md measures how much
+    the level matters."""
+
+
+@dataclass(frozen=True)
 class FitConfig:
     """Everything a fit needs."""
 
@@ -113,6 +124,7 @@ class FitConfig:
     carve: CarveConfig = field(default_factory=CarveConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     reg: RegConfig = field(default_factory=RegConfig)
+    mesh: MeshConfig = field(default_factory=MeshConfig)
     stages: tuple[Stage, ...] = ()
     """The coarse-to-fine schedule."""
     eval_every: int = 0
@@ -147,7 +159,7 @@ def _from_dict(cls, data: dict, where: str):
     values = {}
     for key, value in data.items():
         sub = {"data": DataConfig, "carve": CarveConfig, "optim": OptimConfig,
-               "reg": RegConfig}.get(key) if cls is FitConfig else None
+               "reg": RegConfig, "mesh": MeshConfig}.get(key) if cls is FitConfig else None
         if sub is not None:
             values[key] = _from_dict(sub, value, f"{where} [{key}]")
         elif cls is FitConfig and key == "stages":
@@ -180,6 +192,8 @@ def validate(cfg: FitConfig) -> FitConfig:
         raise ValueError(f"bounds_from must be auto, dataset or carve, not {cfg.bounds_from!r}")
     if cfg.method == "fit" and not cfg.stages:
         raise ValueError("a fit needs at least one stage")
+    if cfg.mesh.surface_optical_depth <= 0:
+        raise ValueError("mesh.surface_optical_depth must be > 0")
     for s in cfg.stages:
         if s.resolution < 1 or s.iterations < 0 or s.sigma_px < 0 or s.lr <= 0:
             raise ValueError(f"invalid stage {s}")

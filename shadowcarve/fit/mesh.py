@@ -19,9 +19,9 @@ from ..elements import Bounds
 SURFACE_OPTICAL_DEPTH = float(np.log(2.0))
 
 
-def density_level(voxel_size: float) -> float:
-    """Extinction at the surface for a grid with this voxel size."""
-    return SURFACE_OPTICAL_DEPTH / voxel_size
+def density_level(voxel_size: float, optical_depth: float = SURFACE_OPTICAL_DEPTH) -> float:
+    """Extinction at the surface for a grid with this voxel size (``sigma h = optical_depth``)."""
+    return optical_depth / voxel_size
 
 
 def fill_cavities(volume: np.ndarray, level: float) -> np.ndarray:

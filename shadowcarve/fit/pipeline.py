@@ -143,11 +143,16 @@ class Evaluator:
 
     def __call__(self, grid: DensityGrid, full: bool = True) -> dict:
         """Anytime evaluation during a fit; ``full`` adds the ground-truth geometry."""
-        return self.numbers(grid, grid_mesh(grid) if full else None)
+        return self.numbers(grid, grid_mesh(grid, self.ctx.cfg) if full else None)
 
 
-def grid_mesh(grid: DensityGrid) -> trimesh.Trimesh:
-    return extract(grid.sigma_numpy(), grid.bounds, density_level(grid.voxel_size))
+def grid_mesh(grid: DensityGrid, cfg: FitConfig) -> trimesh.Trimesh:
+    """The fit's mesh: the density's level set of the configured surface optical depth."""
+    return extract(grid.sigma_numpy(), grid.bounds, level(grid, cfg))
+
+
+def level(grid: DensityGrid, cfg: FitConfig) -> float:
+    return density_level(grid.voxel_size, cfg.mesh.surface_optical_depth)
 
 
 def write_jsonl(path: Path, trainer: Trainer) -> None:
@@ -202,7 +207,7 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
             trainer.save(out / CHECKPOINT)
             write_jsonl(out / "metrics.jsonl", trainer)
         grid = trainer.grid
-        mesh = grid_mesh(grid)
+        mesh = grid_mesh(grid, cfg)
         last = trainer.history.evals[-1] if trainer.history.evals else None
         if last is not None and last["stage"] == len(cfg.stages) - 1:
             # The last stage's evaluation is of this very grid: no need to repeat it.
@@ -215,7 +220,8 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
     metrics["time"] = {"total_s": time.perf_counter() - start, "carve_s": carve_s,
                        "stages_s": stages_s}
     metrics["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    metrics["density_level"] = density_level(grid.voxel_size) if cfg.method == "fit" else 0.5
+    metrics["density_level"] = level(grid, cfg) if cfg.method == "fit" else 0.5
+    metrics["surface_optical_depth"] = cfg.mesh.surface_optical_depth
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     images = [name for name in ("loss.png", "masks.png", "meshes.png") if (out / name).is_file()]
     report.write_report(out / "report.md", metrics, (out / "config.toml").read_text(), images)
@@ -229,7 +235,7 @@ def finish_outputs(ctx: RunContext, model: ShadowModel, grid, mesh, carve_grid, 
     write_mesh_atomic(mesh, out / "mesh.ply")
     np.savez(out / "density.npz", sigma=grid.sigma_numpy(), raw=np.asarray(grid.raw),
              bounds=np.asarray(ctx.bounds.to_json()), resolution=grid.res,
-             density_level=density_level(grid.voxel_size))
+             density_level=level(grid, ctx.cfg))
     grid.write_vol(out / "density.vol")
     if trainer is not None:
         report.plot_history(trainer.history, out / "loss.png")

@@ -101,8 +101,8 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
               + ", ".join(f"{t:.1f}" for t in metrics["time"]["stages_s"]) + " s). "
               f"Peak memory: {metrics['peak_memory_mb']:.0f} MB.", "",
               f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. "
-              f"Mesh density level: sigma = ln 2 / h = {metrics['density_level']:.3g} "
-              "(one voxel absorbs half the light).", ""]
+              f"Mesh density level: sigma = {metrics['density_level']:.3g} (one voxel's "
+              f"optical depth {metrics.get('surface_optical_depth', 0.6931):.3g}).", ""]
     lines += [f"![{Path(img).stem}]({img})" for img in images]
     lines += ["", "## Configuration", "", "```toml", cfg_text.strip(), "```", ""]
     path.write_text("\n".join(lines))
