@@ -26,18 +26,25 @@ SURFACE_SAMPLES = 100_000
 FSCORE_THRESHOLD = 0.01
 
 
+def mesh_scene(mesh: trimesh.Trimesh):
+    """A Mitsuba scene holding just ``mesh`` (for ray casting)."""
+    import mitsuba as mi
+
+    shape = mi.Mesh("m", len(mesh.vertices), len(mesh.faces))
+    params = mi.traverse(shape)
+    params["vertex_positions"] = mi.Float(np.asarray(mesh.vertices, np.float32).ravel())
+    params["faces"] = mi.UInt32(np.asarray(mesh.faces, np.uint32).ravel())
+    params.update()
+    return mi.load_dict({"type": "scene", "mesh": shape})
+
+
 def inside_mesh(mesh: trimesh.Trimesh, points: np.ndarray, max_crossings: int = 64) -> np.ndarray:
     """Whether each point is inside a closed mesh (ray-crossing parity), bool (N,)."""
     import mitsuba as mi
 
     if len(mesh.faces) == 0:
         return np.zeros(len(points), bool)
-    shape = mi.Mesh("m", len(mesh.vertices), len(mesh.faces))
-    params = mi.traverse(shape)
-    params["vertex_positions"] = mi.Float(np.asarray(mesh.vertices, np.float32).ravel())
-    params["faces"] = mi.UInt32(np.asarray(mesh.faces, np.uint32).ravel())
-    params.update()
-    scene = mi.load_dict({"type": "scene", "mesh": shape})
+    scene = mesh_scene(mesh)
     # An irrational-ish direction avoids rays running exactly along edges or faces.
     direction = np.array([0.5773, 0.5774, 0.5773])
     direction /= np.linalg.norm(direction)
