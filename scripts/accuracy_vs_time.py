@@ -29,10 +29,16 @@ from pathlib import Path
 
 import tomli_w
 
-DEFAULT = [(16, 3.0, 150, 0.3), (32, 1.5, 200, 0.2), (32, 1.0, 150, 0.1)]
-QUICK = [(16, 2.0, 80, 0.3), (32, 1.0, 80, 0.2)]
-FIELDS = ["scene", "knob", "value", "name", "fit_s", "total_s", "peak_mb", "volumetric_iou",
-          "chamfer", "fscore", "mask_iou", "carve_iou"]
+from shadowcarve.fit.config import PRESETS
+
+
+def schedule(preset: str) -> list[tuple]:
+    """A preset's stages as (resolution, sigma_px, iterations, lr) tuples."""
+    return [(st.resolution, st.sigma_px, st.iterations, st.lr) for st in PRESETS[preset].stages]
+
+
+DEFAULT = schedule("default")
+QUICK = schedule("quick")
 
 
 def stages(spec, spv: float | None = None, scale: float = 1.0) -> list[dict]:

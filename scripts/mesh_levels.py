@@ -24,31 +24,24 @@ import numpy as np
 FACTORS = (1.0, 0.5, 0.25, 0.1)
 
 
-def silhouettes(run: Path, sigma, bounds, meshes):
+def silhouettes(ds, grid, meshes):
     """Mesh vs density silhouettes from 12 training cameras: [(IoU, area ratio)] per mesh."""
     import drjit as dr
     import mitsuba as mi
 
     from shadowcarve.cameras import pixel_rays
-    from shadowcarve.data.dataset import load_dataset
     from shadowcarve.fit.frames import load_frames
     from shadowcarve.fit.metrics import mesh_scene
-    from shadowcarve.model.grid import DensityGrid
     from shadowcarve.model.shadow import ShadowConfig, ShadowModel
 
-    metrics = json.loads((run / "metrics.json").read_text())
-    data = np.load(run / "density.npz")
-    ds = load_dataset(metrics["dataset"], check_files=False)
     frames = load_frames(ds, 64, 10)
-    res = int(data["resolution"])
-    grid = DensityGrid(bounds, res, np.asarray(data["raw"]).reshape((res,) * 3))
     cams = np.unique(frames.frame_camera[frames.train])
     cams = cams[np.linspace(0, len(cams) - 1, 12).astype(int)]
     rays = [pixel_rays(frames.intrinsics, frames.cameras[c]) for c in cams]
     o = mi.Point3f(*np.concatenate([r[0] for r in rays]).T.astype(np.float32))
     d = mi.Vector3f(*np.concatenate([r[1] for r in rays]).T.astype(np.float32))
     with dr.suspend_grad():
-        model = ShadowModel(ds.lights, ds.receivers, bounds, ShadowConfig())
+        model = ShadowModel(ds.lights, ds.receivers, grid.bounds, ShadowConfig())
         seen = np.asarray(model.predict(grid, grid.sigma(), 0, o, d, 0.5).opacity) > 0.5
     out = []
     for mesh in meshes:
@@ -69,20 +62,25 @@ def main() -> int:
     init("cpu")
     import trimesh
 
+    from shadowcarve.data.dataset import load_dataset
     from shadowcarve.elements import Bounds
-    from shadowcarve.fit.mesh import extract
+    from shadowcarve.fit.mesh import density_level, extract
     from shadowcarve.fit.metrics import GroundTruth, geometry
+    from shadowcarve.model.grid import DensityGrid
 
     for run in map(Path, args.runs):
         data = np.load(run / "density.npz")
-        metrics = json.loads((run / "metrics.json").read_text())
-        bounds = Bounds.from_json(data["bounds"].tolist())
-        level = float(data["density_level"]) / metrics.get("surface_optical_depth", np.log(2))
-        meshes = [extract(data["sigma"], bounds, level * f * np.log(2)) for f in FACTORS]
-        gt_path = Path(metrics["dataset"]) / "gt_mesh.ply"
+        ds = load_dataset(json.loads((run / "metrics.json").read_text())["dataset"],
+                          check_files=False)
+        res = int(data["resolution"])
+        grid = DensityGrid(Bounds.from_json(data["bounds"].tolist()), res,
+                           np.asarray(data["raw"]).reshape((res,) * 3))
+        meshes = [extract(data["sigma"], grid.bounds,
+                          density_level(grid.voxel_size, f * np.log(2))) for f in FACTORS]
+        gt = GroundTruth(trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")) \
+            if ds.gt_mesh_path else None
+        sil = silhouettes(ds, grid, meshes) if args.self_consistency else None
         cells = []
-        gt = GroundTruth(trimesh.load(gt_path, force="mesh")) if gt_path.is_file() else None
-        sil = silhouettes(run, data["sigma"], bounds, meshes) if args.self_consistency else None
         for k, f in enumerate(FACTORS):
             text = f"{f:g} ln2:"
             if gt is not None:

@@ -60,6 +60,27 @@ class Light:
         if self.type == "spot" and self.cutoff_angle_deg is None:
             raise ValueError("a spot light needs cutoff_angle_deg")
 
+    def toward(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unit directions from world points to the light, and the distances to it.
+
+        Parameters
+        ----------
+        points : numpy.ndarray, shape (N, 3)
+
+        Returns
+        -------
+        directions : numpy.ndarray, shape (N, 3)
+        distances : numpy.ndarray, shape (N,)
+            ``inf`` for a directional light.
+        """
+        points = np.asarray(points, float)
+        if self.type == "directional":
+            return (np.broadcast_to(-np.asarray(self.direction), points.shape),
+                    np.full(len(points), np.inf))
+        diff = np.asarray(self.position) - points
+        length = np.linalg.norm(diff, axis=1)
+        return diff / np.maximum(length, 1e-12)[:, None], length
+
     def to_json(self) -> dict:
         out: dict = {"type": self.type}
         for key in ("position", "direction", "intensity", "cutoff_angle_deg", "beam_width_deg"):

@@ -159,10 +159,9 @@ def floor_irradiance(intr, c2w: np.ndarray, floor: Receiver, light: Light) -> np
         t = offset / denom
     hit = np.isfinite(t) & (t > 0)
     points = origins + np.where(hit, t, 0.0)[:, None] * directions
-    to_light = np.asarray(light.position) - points
-    r2 = np.sum(to_light**2, axis=1)
-    cos = np.clip(to_light @ n / np.sqrt(r2), 0.0, None)
-    return np.where(hit, cos / r2, np.nan).reshape(intr.h, intr.w)
+    to_light, r = light.toward(points)
+    cos = np.clip(to_light @ n, 0.0, None)
+    return np.where(hit, cos / r**2, np.nan).reshape(intr.h, intr.w)
 
 
 def check_size(poses: CapturePoses, k: int) -> None:

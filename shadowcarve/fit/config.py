@@ -7,18 +7,14 @@ the preset. The exact configuration used is written to ``RUN/config.toml``.
 from __future__ import annotations
 
 import dataclasses
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import tomli_w
 
 from ..errors import ShadowcarveError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from ..tomlfile import read_toml
+from .mesh import SURFACE_OPTICAL_DEPTH
 
 
 @dataclass(frozen=True)
@@ -98,7 +94,7 @@ class RegConfig:
 class MeshConfig:
     """Where the mesh is cut from the fitted density."""
 
-    surface_optical_depth: float = 0.6931471805599453
+    surface_optical_depth: float = SURFACE_OPTICAL_DEPTH
     """Optical depth of one voxel length at the surface: the mesh is the level set
     ``sigma * h = surface_optical_depth`` (default ln 2: one voxel absorbs half the
     light). A fixed rule, not picked per object; docs/results.md measures how much
@@ -213,12 +209,9 @@ def to_dict(cfg) -> dict:
 
 
 def load_toml(path) -> dict:
-    try:
-        return tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ShadowcarveError(f"config file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ShadowcarveError(f"{path}: {exc}") from None
+    if not Path(path).is_file():
+        raise ShadowcarveError(f"config file {path} does not exist")
+    return read_toml(path, ShadowcarveError)
 
 
 def save_toml(cfg: FitConfig, path) -> None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import ndimage
@@ -36,15 +36,23 @@ class FrameSet:
     heldout: np.ndarray
     """Held-out (evaluation) frames, bool (F,); never also training frames. Frames that
     are neither were left out by ``DataConfig.views``."""
+    _rays: tuple | None = field(default=None, repr=False, compare=False)
 
     @property
     def n_pixels(self) -> int:
         return self.intrinsics.w * self.intrinsics.h
 
     def rays(self):
-        """World rays of every camera's working pixels: origins, directions (n_cameras * h * w, 3)."""
-        pairs = [pixel_rays(self.intrinsics, c2w) for c2w in self.cameras]
-        return np.concatenate([p[0] for p in pairs]), np.concatenate([p[1] for p in pairs])
+        """World rays of every camera's working pixels: origins, directions (n_cameras * h * w, 3).
+
+        Computed once (carving, the trainer and the outline evidence all need them); do
+        not modify the arrays.
+        """
+        if self._rays is None:
+            pairs = [pixel_rays(self.intrinsics, c2w) for c2w in self.cameras]
+            self._rays = (np.concatenate([p[0] for p in pairs]),
+                          np.concatenate([p[1] for p in pairs]))
+        return self._rays
 
     def targets(self, sigma_px: float) -> np.ndarray:
         """Masks smoothed by a signed distance transform of width ``sigma_px`` working pixels.

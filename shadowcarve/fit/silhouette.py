@@ -68,7 +68,7 @@ class FloorGrid:
         return ij[:, 0] * self.shape[1] + ij[:, 1], inside
 
 
-def _floor_rays(frames: FrameSet, sel: np.ndarray, receivers, hull, bounds):
+def _floor_rays(frames: FrameSet, sel: np.ndarray, receivers, occupied, bounds, res: int):
     """Floor points of the frames' pixels, whether they reach it, and whether through empty hull."""
     import mitsuba as mi
 
@@ -78,30 +78,26 @@ def _floor_rays(frames: FrameSet, sel: np.ndarray, receivers, hull, bounds):
     o = mi.Point3f(*origins[pix].T.astype(np.float32))
     d = mi.Vector3f(*directions[pix].T.astype(np.float32))
     t_recv, _ = receiver_hit(o, d, receivers)
-    met = hull_met(mi.Float(hull.ravel().astype(np.float32)), o, d, t_recv, bounds,
-                   hull.shape[0])
+    met = hull_met(occupied, o, d, t_recv, bounds, res)
     t = np.asarray(t_recv)
     hit = np.isfinite(t)
     points = origins[pix] + np.where(hit, t, 0.0)[:, None] * directions[pix]
     return points, hit, np.asarray(met)
 
 
-def lit_by_empty_space(grid: FloorGrid, light, hull: np.ndarray, bounds: Bounds) -> np.ndarray:
-    """Floor cells whose path to the light avoids the carved hull: certainly lit, bool grid."""
+def lit_by_empty_space(grid: FloorGrid, light, occupied, bounds: Bounds, res: int) -> np.ndarray:
+    """Floor cells whose path to the light avoids the carved hull: certainly lit, bool grid.
+
+    ``occupied`` is the hull (``res^3`` voxels) as an mi.Float of 0/1.
+    """
     import mitsuba as mi
 
     points = grid.centres()
-    if light.type == "directional":
-        to_light = np.broadcast_to(-np.asarray(light.direction), points.shape)
-        length = np.full(len(points), np.inf)
-    else:
-        diff = np.asarray(light.position) - points
-        length = np.linalg.norm(diff, axis=1)
-        to_light = diff / length[:, None]
+    to_light, length = light.toward(points)
     f32 = np.float32
-    met = hull_met(mi.Float(hull.ravel().astype(f32)), mi.Point3f(*points.T.astype(f32)),
+    met = hull_met(occupied, mi.Point3f(*points.T.astype(f32)),
                    mi.Vector3f(*np.ascontiguousarray(to_light).T.astype(f32)),
-                   mi.Float(length.astype(f32)), bounds, hull.shape[0])
+                   mi.Float(length.astype(f32)), bounds, res)
     return ~np.asarray(met).reshape(grid.shape)
 
 
@@ -119,12 +115,15 @@ def object_pixels(frames: FrameSet, lights, receivers: list[Receiver], bounds: B
     out = np.zeros(frames.masks.shape, bool)
     if len(receivers) != 1:
         return out
+    import mitsuba as mi
+
     lit_px, dark_px = certain_pixels(frames.masks)
     grid = FloorGrid(receivers[0], bounds)
+    occupied, res = mi.Float(hull.ravel().astype(np.float32)), hull.shape[0]
     box = np.ones((3, 3))
     for light in np.unique(frames.frame_light[frames.train]):
         sel = np.flatnonzero(frames.train & (frames.frame_light == light))
-        points, hit, met = _floor_rays(frames, sel, receivers, hull, bounds)
+        points, hit, met = _floor_rays(frames, sel, receivers, occupied, bounds, res)
         lit, dark = lit_px[sel].ravel(), dark_px[sel].ravel()
         cell, on_grid = grid.cells(points)
         direct = hit & on_grid & ~met
@@ -133,7 +132,7 @@ def object_pixels(frames: FrameSet, lights, receivers: list[Receiver], bounds: B
         # A cell is known when it and its neighbours saw only one state.
         lit_n, dark_n = (ndimage.convolve(c.astype(float), box, mode="constant") for c in counts)
         # Lit is also known where the light path avoids the hull (carved-empty space).
-        free = lit_by_empty_space(grid, lights[light], hull, bounds)
+        free = lit_by_empty_space(grid, lights[light], occupied, bounds, res)
         known_lit = ((lit_n > 0) | free) & (dark_n == 0)
         known_dark = (dark_n > 0) & (lit_n == 0) & ~free
         flat_lit, flat_dark = known_lit.ravel()[cell], known_dark.ravel()[cell]

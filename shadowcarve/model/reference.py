@@ -83,13 +83,7 @@ def optical_depth_to_light(sigma: np.ndarray, bounds: Bounds, light: Light, x: n
         Length of path next to ``x`` to skip.
     """
     lo, hi = np.asarray(bounds.lo), np.asarray(bounds.hi)
-    if light.type == "directional":
-        to_light = np.broadcast_to(-np.asarray(light.direction), x.shape)
-        length = np.full(len(x), np.inf)
-    else:
-        diff = np.asarray(light.position) - x
-        length = np.linalg.norm(diff, axis=1)
-        to_light = diff / np.maximum(length, 1e-12)[:, None]
+    to_light, length = light.toward(x)
     # Only the part of the path inside the box carries density: march just that.
     with np.errstate(divide="ignore", invalid="ignore"):
         s_a, s_b = (lo - x) / to_light, (hi - x) / to_light

@@ -8,18 +8,13 @@ bounds, and which meshes to generate on demand. See ``docs/scenes.md``.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..cameras import Orbit
 from ..elements import Bounds
 from ..errors import SceneError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from ..tomlfile import read_toml
 
 
 @dataclass(frozen=True)
@@ -99,10 +94,7 @@ def load_sidecar(scene_path: Path) -> Sidecar:
     path = sidecar_path(scene_path)
     if not path.is_file():
         return Sidecar()
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{path}: {exc}") from None
+    data = read_toml(path, SceneError)
     _check_keys(data, "", path)
     for section in ("camera", "orbit", "bounds", "render"):
         if section in data:
