@@ -79,7 +79,8 @@ def test_sphere_is_recovered(tmp_path):
     """A sphere under 8 lights, 24 views of 32 px, fitted at 16^3 then 32^3.
 
     The fit issue asks for IoU >= 0.9 here; this asserts what the method reaches
-    today (measured 0.64; carving alone 0.60), so that a regression shows. See
+    today (measured 0.73 with the silhouette level rule, 0.64 cut at ln 2; carving
+    alone 0.60), so that a regression shows. See
     docs/results.md. The schedule is its own (sigma 2 -> 1 px, 80 + 80 steps): the
     quick preset's sigma of 3 px is coarse for 32 px images (it reaches 0.35 here).
     """
@@ -89,7 +90,7 @@ def test_sphere_is_recovered(tmp_path):
     cfg = merge(PRESETS["quick"], {"data": {"image_size": 32}, "carve": {"resolution": 32},
                                    "stages": stages}, "test")
     metrics = run_fit(data, tmp_path / "run", cfg)
-    assert metrics["fit"]["volumetric_iou"] >= 0.6
+    assert metrics["fit"]["volumetric_iou"] >= 0.7
     assert metrics["fit"]["volumetric_iou"] > metrics["carve"]["volumetric_iou"]
     assert metrics["fit"]["mask_iou"] > 0.8
 
@@ -190,11 +191,21 @@ def test_outline_pixels_all_see_the_object(tmp_path):
     assert not marked[~frames.train].any()
 
 
-def test_mesh_level_follows_the_configured_optical_depth(tiny, tmp_path):
-    base = run_fit(tiny, tmp_path / "a", shrunk("quick"))
-    cfg = merge(shrunk("quick"), {"mesh": {"surface_optical_depth": 0.1}}, "test")
+def test_mesh_level_follows_the_configured_rule(tiny, tmp_path):
+    fixed = merge(shrunk("quick"), {"mesh": {"rule": "fixed"}}, "test")
+    base = run_fit(tiny, tmp_path / "a", fixed)
+    assert base["surface_optical_depth"] == pytest.approx(np.log(2))
+    cfg = merge(fixed, {"mesh": {"surface_optical_depth": 0.1}}, "test")
     lower = run_fit(tiny, tmp_path / "b", cfg)
     assert lower["density_level"] == pytest.approx(base["density_level"] * 0.1 / np.log(2))
     assert lower["surface_optical_depth"] == 0.1
+    chosen = run_fit(tiny, tmp_path / "c", shrunk("quick"))
+    agreement = chosen["level"]["silhouette_iou"]
+    assert chosen["level"]["rule"] == "silhouette" and len(agreement) == 4
+    assert agreement[f"{chosen['surface_optical_depth']:.4g}"] == max(agreement.values())
+    with np.load(tmp_path / "c" / "density.npz") as saved:
+        assert float(saved["density_level"]) == pytest.approx(chosen["density_level"])
+    with pytest.raises(ShadowcarveError):
+        merge(shrunk("quick"), {"mesh": {"rule": "lowest"}}, "test")
     with pytest.raises(ShadowcarveError):
         merge(shrunk("quick"), {"mesh": {"surface_optical_depth": 0.0}}, "test")

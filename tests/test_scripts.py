@@ -1,6 +1,7 @@
 """The study scripts run (their quick modes) and their helpers are right."""
 
 import csv
+import json
 import importlib.util
 import subprocess
 import sys
@@ -53,3 +54,16 @@ def test_scaling_measures_a_point(tmp_path):
                           cwd=REPO, capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     assert "grid: setup_s ~ grid^" in done.stdout
+
+
+def test_one_light_ambiguity_gives_the_same_masks(tmp_path):
+    """The cuboid grown toward its light casts the same masks (scripts/ambiguity.py)."""
+    out = tmp_path / "ambiguity.json"
+    done = subprocess.run([sys.executable, "scripts/ambiguity.py", "--scale", "0.8",
+                           "--json", str(out)], cwd=REPO, capture_output=True, text=True,
+                          check=False)
+    assert done.returncode == 0, done.stderr
+    (row,) = json.loads(out.read_text())
+    assert row["differing_fraction"] < 1e-4
+    assert row["volumetric_iou_vs_truth"] < 0.5
+    assert row["best_iou_on_both"] < 0.95

@@ -94,11 +94,17 @@ class RegConfig:
 class MeshConfig:
     """Where the mesh is cut from the fitted density."""
 
+    rule: str = "silhouette"
+    """``fixed``: the level set ``sigma * h = surface_optical_depth``. ``silhouette``:
+    of the levels ``surface_optical_depth * f`` for ``f`` in ``fractions``, the one whose
+    mesh silhouettes agree best with the fitted density's own opacity silhouettes from
+    12 training cameras (``fit/level.py``; no ground truth involved)."""
     surface_optical_depth: float = SURFACE_OPTICAL_DEPTH
-    """Optical depth of one voxel length at the surface: the mesh is the level set
-    ``sigma * h = surface_optical_depth`` (default ln 2: one voxel absorbs half the
-    light). A fixed rule, not picked per object; docs/results.md measures how much
-    the level matters."""
+    """Optical depth of one voxel length at the surface (default ln 2: one voxel
+    absorbs half the light); the ``fixed`` rule's level, the ``silhouette`` rule's
+    highest candidate."""
+    fractions: tuple = (1.0, 0.5, 0.25, 0.1)
+    """The ``silhouette`` rule's candidates, as fractions of ``surface_optical_depth``."""
 
 
 @dataclass(frozen=True)
@@ -190,6 +196,10 @@ def validate(cfg: FitConfig) -> FitConfig:
         raise ValueError("a fit needs at least one stage")
     if cfg.mesh.surface_optical_depth <= 0:
         raise ValueError("mesh.surface_optical_depth must be > 0")
+    if cfg.mesh.rule not in ("fixed", "silhouette"):
+        raise ValueError(f"mesh.rule must be 'fixed' or 'silhouette', not {cfg.mesh.rule!r}")
+    if not cfg.mesh.fractions or min(cfg.mesh.fractions) <= 0:
+        raise ValueError("mesh.fractions must be positive numbers")
     for s in cfg.stages:
         if s.resolution < 1 or s.iterations < 0 or s.sigma_px < 0 or s.lr <= 0:
             raise ValueError(f"invalid stage {s}")

@@ -30,6 +30,7 @@ from .carve import OPAQUE_PER_VOXEL, carve
 from .config import FitConfig, save_toml
 from .evaluate import heldout_metrics, predict_frame
 from .frames import FrameSet, load_frames
+from .level import LevelChoice, choose_level
 from .mesh import density_level, extract
 from .metrics import GroundTruth, geometry
 from .region import hull_bounds, start_region
@@ -143,16 +144,22 @@ class Evaluator:
 
     def __call__(self, grid: DensityGrid, full: bool = True) -> dict:
         """Anytime evaluation during a fit; ``full`` adds the ground-truth geometry."""
-        return self.numbers(grid, grid_mesh(grid, self.ctx.cfg) if full else None)
+        if not full:
+            return self.numbers(grid, None)
+        mesh, choice = self.mesh(grid)
+        return {**self.numbers(grid, mesh), "surface_optical_depth": choice.optical_depth}
 
+    def level(self, grid: DensityGrid) -> LevelChoice:
+        """The surface optical depth of ``grid``'s mesh by the configured rule."""
+        m = self.ctx.cfg.mesh
+        return choose_level(m.rule, m.surface_optical_depth, m.fractions, self.model(), grid,
+                            self.ctx.frames)
 
-def grid_mesh(grid: DensityGrid, cfg: FitConfig) -> trimesh.Trimesh:
-    """The fit's mesh: the density's level set of the configured surface optical depth."""
-    return extract(grid.sigma_numpy(), grid.bounds, level(grid, cfg))
-
-
-def level(grid: DensityGrid, cfg: FitConfig) -> float:
-    return density_level(grid.voxel_size, cfg.mesh.surface_optical_depth)
+    def mesh(self, grid: DensityGrid) -> tuple[trimesh.Trimesh, LevelChoice]:
+        """The fit's mesh: the density's level set at the rule's optical depth."""
+        choice = self.level(grid)
+        level = density_level(grid.voxel_size, choice.optical_depth)
+        return extract(grid.sigma_numpy(), grid.bounds, level), choice
 
 
 def write_jsonl(path: Path, trainer: Trainer) -> None:
@@ -207,21 +214,28 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
             trainer.save(out / CHECKPOINT)
             write_jsonl(out / "metrics.jsonl", trainer)
         grid = trainer.grid
-        mesh = grid_mesh(grid, cfg)
+        mesh, choice = evaluator.mesh(grid)
         last = trainer.history.evals[-1] if trainer.history.evals else None
-        if last is not None and last["stage"] == len(cfg.stages) - 1:
-            # The last stage's evaluation is of this very grid: no need to repeat it.
-            metrics["fit"] = {k: v for k, v in last.items() if k not in ("stage", "step", "time")}
+        if last is not None and last["stage"] == len(cfg.stages) - 1 and \
+                last.get("surface_optical_depth") == choice.optical_depth:
+            # The last stage's evaluation is of this very mesh: no need to repeat it.
+            metrics["fit"] = {k: v for k, v in last.items()
+                              if k not in ("stage", "step", "time", "surface_optical_depth")}
         else:
             metrics["fit"] = evaluator.numbers(grid, mesh)
 
-    finish_outputs(ctx, evaluator.model(), grid, mesh, carve_grid, carve_mesh, trainer)
+    if cfg.method == "fit":
+        metrics["density_level"] = density_level(grid.voxel_size, choice.optical_depth)
+        metrics["surface_optical_depth"] = choice.optical_depth
+        metrics["level"] = {"rule": cfg.mesh.rule, "silhouette_iou": choice.agreement}
+    else:
+        metrics["density_level"] = 0.5
+    finish_outputs(ctx, evaluator.model(), grid, mesh, carve_grid, carve_mesh, trainer,
+                   metrics["density_level"])
     stages_s = trainer.history.stage_times if trainer else []
     metrics["time"] = {"total_s": time.perf_counter() - start, "carve_s": carve_s,
                        "stages_s": stages_s}
     metrics["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    metrics["density_level"] = level(grid, cfg) if cfg.method == "fit" else 0.5
-    metrics["surface_optical_depth"] = cfg.mesh.surface_optical_depth
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     images = [name for name in ("loss.png", "masks.png", "meshes.png") if (out / name).is_file()]
     report.write_report(out / "report.md", metrics, (out / "config.toml").read_text(), images)
@@ -229,13 +243,14 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
 
 
 def finish_outputs(ctx: RunContext, model: ShadowModel, grid, mesh, carve_grid, carve_mesh,
-                   trainer) -> None:
-    """mesh.ply, density.npz, density.vol, plots and renders."""
+                   trainer, mesh_level: float) -> None:
+    """mesh.ply, density.npz (with the density level ``mesh`` was cut at), density.vol,
+    plots and renders."""
     out = ctx.out
     write_mesh_atomic(mesh, out / "mesh.ply")
     np.savez(out / "density.npz", sigma=grid.sigma_numpy(), raw=np.asarray(grid.raw),
              bounds=np.asarray(ctx.bounds.to_json()), resolution=grid.res,
-             density_level=level(grid, ctx.cfg))
+             density_level=mesh_level)
     grid.write_vol(out / "density.vol")
     if trainer is not None:
         report.plot_history(trainer.history, out / "loss.png")

@@ -102,7 +102,8 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
               f"Peak memory: {metrics['peak_memory_mb']:.0f} MB.", "",
               f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. "
               f"Mesh density level: sigma = {metrics['density_level']:.3g} (one voxel's "
-              f"optical depth {metrics.get('surface_optical_depth', 0.6931):.3g}).", ""]
+              f"optical depth {metrics.get('surface_optical_depth', 0.6931):.3g}, "
+              f"{metrics.get('level', {}).get('rule', 'fixed')} rule).", ""]
     lines += [f"![{Path(img).stem}]({img})" for img in images]
     lines += ["", "## Configuration", "", "```toml", cfg_text.strip(), "```", ""]
     path.write_text("\n".join(lines))

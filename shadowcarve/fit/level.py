@@ -1,0 +1,87 @@
+"""The mesh's density level, chosen by a fixed rule that needs no ground truth.
+
+The fit matches shadow masks through the forward model, whose camera rays call
+a pixel "object" where the density's opacity ``1 - T`` passes 1/2. A grazing ray
+crosses many voxels of a surface's density ramp, so that outline lies outside
+the level set ``sigma h = ln 2`` (measured: the ln 2 mesh's silhouettes are
+6-8 % smaller than the density's own). The ``silhouette`` rule therefore cuts
+the mesh at the candidate level whose ray-traced silhouettes agree best (IoU)
+with the density's opacity silhouettes, seen from a fixed set of training
+cameras: the mesh shows what the fitted density shows. The candidates and the
+cameras are fixed in advance; nothing here looks at a ground truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+from ..cameras import pixel_rays
+from ..model.grid import DensityGrid
+from ..model.shadow import ShadowModel
+from .frames import FrameSet
+from .mesh import density_level, extract
+from .metrics import mesh_scene
+
+#: Training cameras the silhouettes are compared from (evenly spread).
+SILHOUETTE_CAMERAS = 12
+
+
+@dataclass(frozen=True)
+class LevelChoice:
+    """The chosen cut and the evidence for it."""
+
+    optical_depth: float
+    """Chosen surface optical depth (``sigma h`` at the surface)."""
+    agreement: dict
+    """Silhouette IoU per candidate optical depth (empty for the ``fixed`` rule)."""
+
+
+def camera_rays(frames: FrameSet, count: int = SILHOUETTE_CAMERAS):
+    """Rays of ``count`` evenly spread training cameras at the working resolution.
+
+    Returns
+    -------
+    origins, directions : numpy.ndarray, shape (count * h * w, 3)
+    """
+    cams = np.unique(frames.frame_camera[frames.train])
+    cams = cams[np.unique(np.linspace(0, len(cams) - 1, count).round().astype(int))]
+    rays = [pixel_rays(frames.intrinsics, frames.cameras[c]) for c in cams]
+    return (np.concatenate([r[0] for r in rays]), np.concatenate([r[1] for r in rays]))
+
+
+def silhouette_agreement(model: ShadowModel, grid: DensityGrid, origins, directions,
+                         optical_depths) -> list[float]:
+    """IoU of each level's mesh silhouette with the density's opacity > 1/2 silhouette."""
+    import mitsuba as mi
+
+    o = mi.Point3f(*origins.T.astype(np.float32))
+    d = mi.Vector3f(*directions.T.astype(np.float32))
+    with dr.suspend_grad():
+        seen = np.asarray(model.predict(grid, grid.sigma(), 0, o, d, 0.5).opacity) > 0.5
+    sigma = grid.sigma_numpy()
+    out = []
+    for tau in optical_depths:
+        mesh = extract(sigma, grid.bounds, density_level(grid.voxel_size, tau))
+        if len(mesh.faces) == 0:
+            out.append(0.0)
+            continue
+        hit = np.asarray(mesh_scene(mesh).ray_intersect(mi.Ray3f(o, d)).is_valid())
+        union = np.count_nonzero(hit | seen)
+        out.append(np.count_nonzero(hit & seen) / union if union else 0.0)
+    return out
+
+
+def choose_level(rule: str, base: float, fractions, model: ShadowModel, grid: DensityGrid,
+                 frames: FrameSet) -> LevelChoice:
+    """The surface optical depth by ``rule``: ``fixed`` (``base``) or ``silhouette``
+    (the best of ``base * f`` for ``f`` in ``fractions``; ties go to the higher level)."""
+    if rule == "fixed":
+        return LevelChoice(base, {})
+    taus = [base * f for f in fractions]
+    origins, directions = camera_rays(frames)
+    scores = silhouette_agreement(model, grid, origins, directions, taus)
+    best = int(np.argmax(scores))
+    return LevelChoice(taus[best], {f"{t:.4g}": round(float(s), 4) for t, s in zip(taus, scores)})
