@@ -24,15 +24,17 @@ import numpy as np
 FACTORS = (1.0, 0.5, 0.25, 0.1)
 
 
-def silhouettes(ds, grid, meshes):
-    """Mesh vs density silhouettes from 12 training cameras: [(IoU, area ratio)] per mesh."""
+def silhouettes(ds, grid, meshes, cfg):
+    """Mesh vs density silhouettes from 12 training cameras: [(IoU, area ratio)] per mesh
+    (the density as the run's forward model marches it)."""
     import drjit as dr
     import mitsuba as mi
 
     from shadowcarve.cameras import pixel_rays
+    from shadowcarve.fit.config import shadow_config
     from shadowcarve.fit.frames import load_frames
     from shadowcarve.fit.metrics import mesh_scene
-    from shadowcarve.model.shadow import ShadowConfig, ShadowModel
+    from shadowcarve.model.shadow import ShadowModel
 
     frames = load_frames(ds, 64, 10)
     cams = np.unique(frames.frame_camera[frames.train])
@@ -41,8 +43,9 @@ def silhouettes(ds, grid, meshes):
     o = mi.Point3f(*np.concatenate([r[0] for r in rays]).T.astype(np.float32))
     d = mi.Vector3f(*np.concatenate([r[1] for r in rays]).T.astype(np.float32))
     with dr.suspend_grad():
-        model = ShadowModel(ds.lights, ds.receivers, grid.bounds, ShadowConfig())
-        seen = np.asarray(model.predict(grid, grid.sigma(), 0, o, d, 0.5).opacity) > 0.5
+        model = ShadowModel(ds.lights, ds.receivers, grid.bounds, shadow_config(cfg))
+        view = grid.marched(cfg.model.supersample)
+        seen = np.asarray(model.predict(view, view.sigma(), 0, o, d, 0.5).opacity) > 0.5
     out = []
     for mesh in meshes:
         hit = np.asarray(mesh_scene(mesh).ray_intersect(mi.Ray3f(o, d)).is_valid())
@@ -64,6 +67,7 @@ def main() -> int:
 
     from shadowcarve.data.dataset import load_dataset
     from shadowcarve.elements import Bounds
+    from shadowcarve.fit.config import PRESETS, load_toml, merge
     from shadowcarve.fit.mesh import density_level, extract
     from shadowcarve.fit.metrics import GroundTruth, geometry
     from shadowcarve.model.grid import DensityGrid
@@ -79,7 +83,8 @@ def main() -> int:
                           density_level(grid.voxel_size, f * np.log(2))) for f in FACTORS]
         gt = GroundTruth(trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")) \
             if ds.gt_mesh_path else None
-        sil = silhouettes(ds, grid, meshes) if args.self_consistency else None
+        cfg = merge(PRESETS["default"], load_toml(run / "config.toml"), str(run))
+        sil = silhouettes(ds, grid, meshes, cfg) if args.self_consistency else None
         cells = []
         for k, f in enumerate(FACTORS):
             text = f"{f:g} ln2:"

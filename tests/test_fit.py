@@ -79,7 +79,7 @@ def test_sphere_is_recovered(tmp_path):
     """A sphere under 8 lights, 24 views of 32 px, fitted at 16^3 then 32^3.
 
     The fit issue asks for IoU >= 0.9 here; this asserts what the method reaches
-    today (measured 0.73 with the silhouette level rule, 0.64 cut at ln 2; carving
+    today (measured 0.80 with the silhouette level rule, 0.69 cut at ln 2; carving
     alone 0.60), so that a regression shows. See
     docs/results.md. The schedule is its own (sigma 2 -> 1 px, 80 + 80 steps): the
     quick preset's sigma of 3 px is coarse for 32 px images (it reaches 0.35 here).
@@ -90,7 +90,7 @@ def test_sphere_is_recovered(tmp_path):
     cfg = merge(PRESETS["quick"], {"data": {"image_size": 32}, "carve": {"resolution": 32},
                                    "stages": stages}, "test")
     metrics = run_fit(data, tmp_path / "run", cfg)
-    assert metrics["fit"]["volumetric_iou"] >= 0.7
+    assert metrics["fit"]["volumetric_iou"] >= 0.75
     assert metrics["fit"]["volumetric_iou"] > metrics["carve"]["volumetric_iou"]
     assert metrics["fit"]["mask_iou"] > 0.8
 

@@ -8,6 +8,8 @@ from shadowcarve.elements import Bounds
 from shadowcarve.model.grid import DensityGrid, inverse_softplus, softplus
 from shadowcarve.model.reference import trilinear
 
+from .gradcheck import check_gradient
+
 BOUNDS = Bounds((-0.5, 0.0, -0.5), (0.5, 1.0, 0.5))
 
 
@@ -76,3 +78,43 @@ def test_vol_file_is_a_mitsuba_gridvolume(tmp_path):
     inside = np.all((unit >= 0) & (unit <= 1), axis=1)
     ours = trilinear(grid.sigma_numpy().astype(np.float64), unit)
     np.testing.assert_allclose(theirs[inside], ours[inside], rtol=1e-5, atol=1e-6)
+
+
+def test_marched_grid_is_the_activation_of_interpolated_raw_values():
+    """Post-activation: fine nodes = activation(linear interpolation of raw); sharper edges."""
+    res = 8
+    c = (np.arange(res) + 0.5) / res
+    z, y, x = np.meshgrid(c, c, c, indexing="ij")
+    raw = np.where(x < 0.5, 12.0, -12.0).astype(np.float32)  # a wall, solid for x < 1/2
+    grid = DensityGrid(BOUNDS, res, raw)
+    assert grid.marched(1) is grid
+    fine = grid.marched(2)
+    assert fine.res == 2 * res and fine.bounds == grid.bounds
+    fine_raw = np.asarray(fine.raw).reshape((2 * res,) * 3)
+    expected_raw = np.asarray(grid.upsampled(2 * res).raw).reshape((2 * res,) * 3)
+    np.testing.assert_allclose(fine_raw, expected_raw, atol=1e-5)
+    np.testing.assert_allclose(fine.sigma_numpy(), grid.activation(expected_raw), rtol=1e-5,
+                               atol=1e-5)
+    # At the fine node just past the wall (x = 17/32), interpolating the densities (what
+    # marching the coarse grid does) gives a quarter of the solid's density; the
+    # post-activated field there is all but empty: its edge is sharper.
+    peak = float(grid.activation(np.float32(12.0)))
+    past_wall = fine.sigma_numpy()[res, res, res]
+    assert past_wall < 1e-3 * (0.25 * peak)
+
+
+def test_marched_grid_gradient_matches_finite_differences():
+    import mitsuba as mi
+
+    rng = np.random.default_rng(3)
+    res = 3
+    raw0 = rng.normal(size=res**3) * 2.0
+    weights = mi.Float(rng.random((2 * res) ** 3).astype(np.float32))
+
+    def loss(raw):
+        grid = DensityGrid(BOUNDS, res)
+        grid.raw = raw
+        return dr.sum(grid.marched(2).sigma() * weights) * grid.activation.h_ref
+
+    grad = check_gradient(loss, raw0, eps=1e-2, n_check=10)
+    assert np.count_nonzero(grad) == res**3

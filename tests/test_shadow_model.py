@@ -103,6 +103,29 @@ def test_shadow_gradients(test, name):
     assert np.abs(grad).max() > 1e-4
 
 
+def test_shadow_gradients_through_the_marched_grid():
+    """The fit's path: a coarse raw grid, marched post-activated at twice the resolution."""
+    import mitsuba as mi
+
+    from shadowcarve.fit.config import PRESETS, shadow_config
+
+    res = 4
+    grid = DensityGrid(BOUNDS, res)
+    model = ShadowModel([LIGHTS["point"]], [FLOOR], BOUNDS, shadow_config(PRESETS["default"]))
+    O, D, _, _ = camera_rays(res=16)
+    rng = np.random.default_rng(6)
+    target = mi.Float(rng.random(16 * 16).astype(np.float32))
+
+    def loss(raw):
+        grid.raw = raw
+        view = grid.marched(2)
+        pred = model.predict(view, view.sigma(), 0, O, D)
+        return dr.sum(dr.square(pred.shadow - target))
+
+    grad = check_gradient(loss, rng.normal(size=res**3) * 0.5 + 1.5, eps=4e-2)
+    assert np.abs(grad).max() > 1e-4
+
+
 def test_empty_scene_predicts_the_lit_floor():
     """No density: the floor is lit everywhere, rays that miss the floor see nothing."""
 

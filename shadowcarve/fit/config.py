@@ -91,6 +91,17 @@ class RegConfig:
 
 
 @dataclass(frozen=True)
+class ModelConfig:
+    """How the forward model sees the grid (``model/shadow.py``, ``DensityGrid.marched``)."""
+
+    supersample: int = 2
+    """Rays march a grid this many times finer per axis whose nodes are the activation
+    of the linearly upsampled raw values (post-activation): sharper surfaces for the
+    same parameters. Samples per coarse voxel, the shadow bias and the light map's
+    resolution stay as they are at 1."""
+
+
+@dataclass(frozen=True)
 class MeshConfig:
     """Where the mesh is cut from the fitted density."""
 
@@ -126,6 +137,7 @@ class FitConfig:
     carve: CarveConfig = field(default_factory=CarveConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     reg: RegConfig = field(default_factory=RegConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
     mesh: MeshConfig = field(default_factory=MeshConfig)
     stages: tuple[Stage, ...] = ()
     """The coarse-to-fine schedule."""
@@ -152,6 +164,23 @@ PRESETS: dict[str, FitConfig] = {
 }
 
 
+def shadow_config(cfg: FitConfig, samples_per_voxel: float = 2.0):
+    """The forward model's settings for the marched grid of a fit.
+
+    ``samples_per_voxel`` is per voxel of the fit's grid; the marched grid is
+    ``cfg.model.supersample`` times finer, so its per-voxel settings are scaled to keep
+    the samples per world length, the shadow bias's world length and the light map's
+    rays the same.
+    """
+    from ..model.shadow import ShadowConfig
+
+    f = cfg.model.supersample
+    base = ShadowConfig()
+    return ShadowConfig(test=cfg.shadow_test, samples_per_voxel=samples_per_voxel / f,
+                        shadow_bias_voxels=base.shadow_bias_voxels * f,
+                        light_res_factor=base.light_res_factor / f)
+
+
 def _from_dict(cls, data: dict, where: str):
     """Build a dataclass from a dict, rejecting unknown keys with a one-line error."""
     names = {f.name: f for f in dataclasses.fields(cls)}
@@ -161,7 +190,7 @@ def _from_dict(cls, data: dict, where: str):
     values = {}
     for key, value in data.items():
         sub = {"data": DataConfig, "carve": CarveConfig, "optim": OptimConfig,
-               "reg": RegConfig, "mesh": MeshConfig}.get(key) if cls is FitConfig else None
+               "reg": RegConfig, "model": ModelConfig, "mesh": MeshConfig}.get(key) if cls is FitConfig else None
         if sub is not None:
             values[key] = _from_dict(sub, value, f"{where} [{key}]")
         elif cls is FitConfig and key == "stages":
@@ -196,6 +225,8 @@ def validate(cfg: FitConfig) -> FitConfig:
         raise ValueError("a fit needs at least one stage")
     if cfg.mesh.surface_optical_depth <= 0:
         raise ValueError("mesh.surface_optical_depth must be > 0")
+    if not isinstance(cfg.model.supersample, int) or cfg.model.supersample < 1:
+        raise ValueError("model.supersample must be an integer >= 1")
     if cfg.mesh.rule not in ("fixed", "silhouette"):
         raise ValueError(f"mesh.rule must be 'fixed' or 'silhouette', not {cfg.mesh.rule!r}")
     if not cfg.mesh.fractions or min(cfg.mesh.fractions) <= 0:

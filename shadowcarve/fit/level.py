@@ -52,15 +52,16 @@ def camera_rays(frames: FrameSet, count: int = SILHOUETTE_CAMERAS):
     return (np.concatenate([r[0] for r in rays]), np.concatenate([r[1] for r in rays]))
 
 
-def silhouette_agreement(model: ShadowModel, grid: DensityGrid, origins, directions,
-                         optical_depths) -> list[float]:
-    """IoU of each level's mesh silhouette with the density's opacity > 1/2 silhouette."""
+def silhouette_agreement(model: ShadowModel, grid: DensityGrid, view: DensityGrid, origins,
+                         directions, optical_depths) -> list[float]:
+    """IoU of each level's mesh silhouette (cut from ``grid``) with the opacity > 1/2
+    silhouette of ``view``, the field ``model`` marches (``grid.marched(...)``)."""
     import mitsuba as mi
 
     o = mi.Point3f(*origins.T.astype(np.float32))
     d = mi.Vector3f(*directions.T.astype(np.float32))
     with dr.suspend_grad():
-        seen = np.asarray(model.predict(grid, grid.sigma(), 0, o, d, 0.5).opacity) > 0.5
+        seen = np.asarray(model.predict(view, view.sigma(), 0, o, d, 0.5).opacity) > 0.5
     sigma = grid.sigma_numpy()
     out = []
     for tau in optical_depths:
@@ -75,13 +76,13 @@ def silhouette_agreement(model: ShadowModel, grid: DensityGrid, origins, directi
 
 
 def choose_level(rule: str, base: float, fractions, model: ShadowModel, grid: DensityGrid,
-                 frames: FrameSet) -> LevelChoice:
+                 view: DensityGrid, frames: FrameSet) -> LevelChoice:
     """The surface optical depth by ``rule``: ``fixed`` (``base``) or ``silhouette``
     (the best of ``base * f`` for ``f`` in ``fractions``; ties go to the higher level)."""
     if rule == "fixed":
         return LevelChoice(base, {})
     taus = [base * f for f in fractions]
     origins, directions = camera_rays(frames)
-    scores = silhouette_agreement(model, grid, origins, directions, taus)
+    scores = silhouette_agreement(model, grid, view, origins, directions, taus)
     best = int(np.argmax(scores))
     return LevelChoice(taus[best], {f"{t:.4g}": round(float(s), 4) for t, s in zip(taus, scores)})

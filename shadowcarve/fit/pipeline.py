@@ -27,7 +27,7 @@ from ..model.shadow import ShadowConfig, ShadowModel
 from ..scene.meshes import write_mesh_atomic
 from . import report
 from .carve import OPAQUE_PER_VOXEL, carve
-from .config import FitConfig, save_toml
+from .config import FitConfig, save_toml, shadow_config
 from .evaluate import heldout_metrics, predict_frame
 from .frames import FrameSet, load_frames
 from .level import LevelChoice, choose_level
@@ -130,14 +130,22 @@ class Evaluator:
         self.heldout = [int(i) for i in np.flatnonzero(ctx.frames.heldout)]
         self.gt = GroundTruth(ctx.gt) if ctx.gt is not None else None
 
-    def model(self) -> ShadowModel:
-        ds = self.ctx.dataset
-        return ShadowModel(ds.lights, ds.receivers, self.ctx.bounds,
-                           ShadowConfig(test=self.ctx.cfg.shadow_test))
+    def model(self, fitted: bool = True) -> ShadowModel:
+        """The forward model for a fitted grid's marched view, or (``fitted=False``) for a
+        grid marched as it is (the carving baseline's)."""
+        ds, cfg = self.ctx.dataset, self.ctx.cfg
+        config = shadow_config(cfg) if fitted else ShadowConfig(test=cfg.shadow_test)
+        return ShadowModel(ds.lights, ds.receivers, self.ctx.bounds, config)
 
-    def numbers(self, grid: DensityGrid, mesh: trimesh.Trimesh | None) -> dict:
+    def view(self, grid: DensityGrid) -> DensityGrid:
+        """What the forward model marches for a fitted grid."""
+        return grid.marched(self.ctx.cfg.model.supersample)
+
+    def numbers(self, grid: DensityGrid, mesh: trimesh.Trimesh | None,
+                fitted: bool = True) -> dict:
         """Held-out mask metrics, and geometry metrics of ``mesh`` (unless None)."""
-        out = heldout_metrics(self.model(), grid, self.ctx.dataset, self.heldout)
+        view = self.view(grid) if fitted else grid
+        out = heldout_metrics(self.model(fitted), view, self.ctx.dataset, self.heldout)
         if self.gt is not None and mesh is not None:
             out.update(geometry(mesh, self.gt).to_json())
         return out
@@ -153,7 +161,7 @@ class Evaluator:
         """The surface optical depth of ``grid``'s mesh by the configured rule."""
         m = self.ctx.cfg.mesh
         return choose_level(m.rule, m.surface_optical_depth, m.fractions, self.model(), grid,
-                            self.ctx.frames)
+                            self.view(grid), self.ctx.frames)
 
     def mesh(self, grid: DensityGrid) -> tuple[trimesh.Trimesh, LevelChoice]:
         """The fit's mesh: the density's level set at the rule's optical depth."""
@@ -199,7 +207,7 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
     carve_grid = hull_grid(hull, bounds)
     metrics = {"input": str(source), "dataset": str(root), "method": cfg.method,
                "bounds": bounds.to_json(), "bounds_from": bounds_from,
-               "carve": evaluator.numbers(carve_grid, carve_mesh)}
+               "carve": evaluator.numbers(carve_grid, carve_mesh, fitted=False)}
 
     if cfg.method == "carve":
         grid, mesh, trainer = carve_grid, carve_mesh, None
@@ -230,7 +238,7 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
         metrics["level"] = {"rule": cfg.mesh.rule, "silhouette_iou": choice.agreement}
     else:
         metrics["density_level"] = 0.5
-    finish_outputs(ctx, evaluator.model(), grid, mesh, carve_grid, carve_mesh, trainer,
+    finish_outputs(ctx, evaluator, grid, mesh, carve_grid, carve_mesh, trainer,
                    metrics["density_level"])
     stages_s = trainer.history.stage_times if trainer else []
     metrics["time"] = {"total_s": time.perf_counter() - start, "carve_s": carve_s,
@@ -242,23 +250,27 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
     return metrics
 
 
-def finish_outputs(ctx: RunContext, model: ShadowModel, grid, mesh, carve_grid, carve_mesh,
+def finish_outputs(ctx: RunContext, evaluator: Evaluator, grid, mesh, carve_grid, carve_mesh,
                    trainer, mesh_level: float) -> None:
-    """mesh.ply, density.npz (with the density level ``mesh`` was cut at), density.vol,
-    plots and renders."""
+    """mesh.ply, density.npz (with the density level ``mesh`` was cut at), density.vol
+    (the field the forward model marches), plots and renders."""
     out = ctx.out
+    fitted = trainer is not None
     write_mesh_atomic(mesh, out / "mesh.ply")
     np.savez(out / "density.npz", sigma=grid.sigma_numpy(), raw=np.asarray(grid.raw),
              bounds=np.asarray(ctx.bounds.to_json()), resolution=grid.res,
-             density_level=mesh_level)
-    grid.write_vol(out / "density.vol")
-    if trainer is not None:
+             density_level=mesh_level,
+             supersample=ctx.cfg.model.supersample if fitted else 1)
+    view = evaluator.view(grid) if fitted else grid
+    view.write_vol(out / "density.vol")
+    if fitted:
         report.plot_history(trainer.history, out / "loss.png")
     rows = []
     for i in [int(i) for i in np.flatnonzero(ctx.frames.heldout)][:4]:
         rows.append((f"frame {i}", [ctx.dataset.mask(i).astype(float),
-                                    predict_frame(model, grid, ctx.dataset, i),
-                                    predict_frame(model, carve_grid, ctx.dataset, i)]))
+                                    predict_frame(evaluator.model(fitted), view, ctx.dataset, i),
+                                    predict_frame(evaluator.model(False), carve_grid,
+                                                  ctx.dataset, i)]))
     if rows:
         report.mask_panel(rows, ["target", "fit" if trainer else "carve", "carving"],
                           out / "masks.png")

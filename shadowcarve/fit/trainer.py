@@ -24,9 +24,9 @@ from scipy import ndimage
 
 from ..elements import Bounds, Light, Receiver
 from ..model.grid import DensityGrid
-from ..model.shadow import ShadowConfig, ShadowModel
+from ..model.shadow import ShadowModel
 from . import regularizers
-from .config import FitConfig, Stage
+from .config import FitConfig, Stage, shadow_config
 from .frames import FrameSet
 from .optim import Adam
 
@@ -146,7 +146,8 @@ class Trainer:
         grid = self.grid
         dr.enable_grad(grid.raw)
         sigma = grid.sigma()
-        pred = model.predict(grid, sigma, light, origin, direction, jitter)
+        view = grid.marched(self.cfg.model.supersample)
+        pred = model.predict(view, view.sigma(), light, origin, direction, jitter)
         mask_loss = dr.mean(dr.square(pred.shadow - target))
         loss = mask_loss
         reg = self.cfg.reg
@@ -186,8 +187,7 @@ class Trainer:
         eval_at_start = self.history.eval_s
         rng = np.random.default_rng([self.cfg.seed, k])
         model = ShadowModel(self.lights, self.receivers, self.bounds,
-                            ShadowConfig(test=self.cfg.shadow_test,
-                                         samples_per_voxel=stage.samples_per_voxel))
+                            shadow_config(self.cfg, stage.samples_per_voxel))
         targets = mi.Float(self.frames.targets(stage.sigma_px).ravel())
         allowed = self.allowed(stage.resolution)
         allowed = None if allowed is None else mi.Float(allowed.ravel())

@@ -119,6 +119,24 @@ class DensityGrid:
         """Extinction at the nodes (mi.Float, size res**3), differentiable in ``raw``."""
         return self.activation(self.raw)
 
+    def marched(self, factor: int) -> "DensityGrid":
+        """The field the forward model marches: ``factor`` times finer per axis.
+
+        Each fine node's raw value is the linear interpolation of the coarse raw values
+        (``dr.resample``), and the activation is applied at the fine nodes
+        (post-activation, as DVGO does): where the raw values change sign steeply, the
+        density rises within a fraction of a coarse voxel instead of over a whole one.
+        Differentiable in ``self.raw``; ``factor = 1`` returns the grid itself.
+        """
+        import mitsuba as mi
+
+        if factor == 1:
+            return self
+        fine = DensityGrid(self.bounds, self.res * factor, activation=self.activation)
+        tensor = mi.TensorXf(self.raw, shape=(self.res,) * 3)
+        fine.raw = dr.resample(tensor, (self.res * factor,) * 3, filter="linear").array
+        return fine
+
     def sigma_numpy(self) -> np.ndarray:
         """Extinction at the nodes, shape (res, res, res), [z, y, x]."""
         with dr.suspend_grad():
