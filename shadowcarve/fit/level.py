@@ -2,13 +2,14 @@
 
 The fit matches shadow masks through the forward model, whose camera rays call
 a pixel "object" where the density's opacity ``1 - T`` passes 1/2. A grazing ray
-crosses many voxels of a surface's density ramp, so that outline lies outside
-the level set ``sigma h = ln 2`` (measured: the ln 2 mesh's silhouettes are
-6-8 % smaller than the density's own). The ``silhouette`` rule therefore cuts
-the mesh at the candidate level whose ray-traced silhouettes agree best (IoU)
-with the density's opacity silhouettes, seen from a fixed set of training
-cameras: the mesh shows what the fitted density shows. The candidates and the
-cameras are fixed in advance; nothing here looks at a ground truth.
+crosses many voxels of a surface's density ramp, so that outline can lie outside
+the level set ``sigma h = ln 2`` (measured with the grid marched as it is: the
+ln 2 mesh's silhouettes were 6-8 % smaller than the density's own). The
+``silhouette`` rule therefore cuts the mesh (from the fit's nodes) at the
+candidate level whose ray-traced silhouettes agree best (IoU) with the opacity
+silhouettes of the field the forward model marches, seen from a fixed set of
+training cameras: the mesh shows what the fitted density shows. The candidates
+and the cameras are fixed in advance; nothing here looks at a ground truth.
 """
 
 from __future__ import annotations
