@@ -84,7 +84,7 @@ class RegConfig:
     """Prefers empty space: ``mean(alpha)`` (cavities are filled at mesh extraction)."""
     hull: bool = True
     """Keep space that carving proved empty empty (the fit only acts inside the hull)."""
-    silhouette: float = 0.0
+    silhouette: float = 3.0
     """Weight of the outline term: rays of pixels that certainly see the object (their
     mask disagrees with the floor point behind them, see ``fit/silhouette.py``) should
     be blocked before the floor: ``mean(object * T^2)``."""
