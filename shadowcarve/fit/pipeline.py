@@ -211,6 +211,7 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
 
     if cfg.method == "carve":
         grid, mesh, trainer = carve_grid, carve_mesh, None
+        metrics["density_level"] = 0.5
     else:
         trainer = Trainer(frames, ds.lights, ds.receivers, bounds, cfg, hull, evaluate=evaluator)
         if resume and (out / CHECKPOINT).is_file():
@@ -223,21 +224,10 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
             write_jsonl(out / "metrics.jsonl", trainer)
         grid = trainer.grid
         mesh, choice = evaluator.mesh(grid)
-        last = trainer.history.evals[-1] if trainer.history.evals else None
-        if last is not None and last["stage"] == len(cfg.stages) - 1 and \
-                last.get("surface_optical_depth") == choice.optical_depth:
-            # The last stage's evaluation is of this very mesh: no need to repeat it.
-            metrics["fit"] = {k: v for k, v in last.items()
-                              if k not in ("stage", "step", "time", "surface_optical_depth")}
-        else:
-            metrics["fit"] = evaluator.numbers(grid, mesh)
-
-    if cfg.method == "fit":
+        metrics["fit"] = final_numbers(evaluator, trainer, grid, mesh, choice)
         metrics["density_level"] = density_level(grid.voxel_size, choice.optical_depth)
         metrics["surface_optical_depth"] = choice.optical_depth
         metrics["level"] = {"rule": cfg.mesh.rule, "silhouette_iou": choice.agreement}
-    else:
-        metrics["density_level"] = 0.5
     finish_outputs(ctx, evaluator, grid, mesh, carve_grid, carve_mesh, trainer,
                    metrics["density_level"])
     stages_s = trainer.history.stage_times if trainer else []
@@ -248,6 +238,18 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
     images = [name for name in ("loss.png", "masks.png", "meshes.png") if (out / name).is_file()]
     report.write_report(out / "report.md", metrics, (out / "config.toml").read_text(), images)
     return metrics
+
+
+def final_numbers(evaluator: Evaluator, trainer: Trainer, grid: DensityGrid,
+                  mesh: trimesh.Trimesh, choice: LevelChoice) -> dict:
+    """The fitted grid's evaluation numbers, reusing the last stage's when they are of
+    this very grid and mesh."""
+    last = trainer.history.evals[-1] if trainer.history.evals else None
+    if last is not None and last["stage"] == len(trainer.cfg.stages) - 1 and \
+            last.get("surface_optical_depth") == choice.optical_depth:
+        return {k: v for k, v in last.items()
+                if k not in ("stage", "step", "time", "surface_optical_depth")}
+    return evaluator.numbers(grid, mesh)
 
 
 def finish_outputs(ctx: RunContext, evaluator: Evaluator, grid, mesh, carve_grid, carve_mesh,
