@@ -25,33 +25,19 @@ FACTORS = (1.0, 0.5, 0.25, 0.1)
 
 
 def silhouettes(ds, grid, meshes, cfg):
-    """Mesh vs density silhouettes from 12 training cameras: [(IoU, area ratio)] per mesh
-    (the density as the run's forward model marches it)."""
-    import drjit as dr
-    import mitsuba as mi
-
-    from shadowcarve.cameras import pixel_rays
+    """Mesh vs density silhouettes from the level rule's training cameras: [(IoU, area
+    ratio)] per mesh (the density as the run's forward model marches it)."""
+    from shadowcarve.fit import level
     from shadowcarve.fit.config import shadow_config
     from shadowcarve.fit.frames import load_frames
-    from shadowcarve.fit.metrics import mesh_scene
     from shadowcarve.model.shadow import ShadowModel
 
-    frames = load_frames(ds, 64, 10)
-    cams = np.unique(frames.frame_camera[frames.train])
-    cams = cams[np.linspace(0, len(cams) - 1, 12).astype(int)]
-    rays = [pixel_rays(frames.intrinsics, frames.cameras[c]) for c in cams]
-    o = mi.Point3f(*np.concatenate([r[0] for r in rays]).T.astype(np.float32))
-    d = mi.Vector3f(*np.concatenate([r[1] for r in rays]).T.astype(np.float32))
-    with dr.suspend_grad():
-        model = ShadowModel(ds.lights, ds.receivers, grid.bounds, shadow_config(cfg))
-        view = grid.marched(cfg.model.supersample)
-        seen = np.asarray(model.predict(view, view.sigma(), 0, o, d, 0.5).opacity) > 0.5
-    out = []
-    for mesh in meshes:
-        hit = np.asarray(mesh_scene(mesh).ray_intersect(mi.Ray3f(o, d)).is_valid())
-        out.append((np.count_nonzero(hit & seen) / max(np.count_nonzero(hit | seen), 1),
-                    np.count_nonzero(hit) / max(np.count_nonzero(seen), 1)))
-    return out
+    origins, directions = level.camera_rays(load_frames(ds, cfg.data.image_size, 10))
+    model = ShadowModel(ds.lights, ds.receivers, grid.bounds, shadow_config(cfg))
+    seen, hits = level.silhouettes(model, grid.marched(cfg.model.supersample), meshes,
+                                   origins, directions)
+    return [(np.count_nonzero(hit & seen) / max(np.count_nonzero(hit | seen), 1),
+             np.count_nonzero(hit) / max(np.count_nonzero(seen), 1)) for hit in hits]
 
 
 def main() -> int:

@@ -53,24 +53,36 @@ def camera_rays(frames: FrameSet, count: int = SILHOUETTE_CAMERAS):
     return (np.concatenate([r[0] for r in rays]), np.concatenate([r[1] for r in rays]))
 
 
-def silhouette_agreement(model: ShadowModel, grid: DensityGrid, view: DensityGrid, origins,
-                         directions, optical_depths) -> list[float]:
-    """IoU of each level's mesh silhouette (cut from ``grid``) with the opacity > 1/2
-    silhouette of ``view``, the field ``model`` marches (``grid.marched(...)``)."""
+def silhouettes(model: ShadowModel, view: DensityGrid, meshes, origins, directions):
+    """The opacity > 1/2 silhouette of ``view`` (the field ``model`` marches) and each
+    mesh's ray-traced silhouette, for the given rays.
+
+    Returns
+    -------
+    seen : numpy.ndarray, bool (N,)
+    hits : list of numpy.ndarray, bool (N,), one per mesh (all False for an empty mesh)
+    """
     import mitsuba as mi
 
     o = mi.Point3f(*origins.T.astype(np.float32))
     d = mi.Vector3f(*directions.T.astype(np.float32))
     with dr.suspend_grad():
         seen = np.asarray(model.predict(view, view.sigma(), 0, o, d, 0.5).opacity) > 0.5
+    hits = [np.asarray(mesh_scene(m).ray_intersect(mi.Ray3f(o, d)).is_valid())
+            if len(m.faces) else np.zeros(len(origins), bool) for m in meshes]
+    return seen, hits
+
+
+def silhouette_agreement(model: ShadowModel, grid: DensityGrid, view: DensityGrid, origins,
+                         directions, optical_depths) -> list[float]:
+    """IoU of each level's mesh silhouette (cut from ``grid``) with the opacity > 1/2
+    silhouette of ``view``, the field ``model`` marches (``grid.marched(...)``)."""
     sigma = grid.sigma_numpy()
+    meshes = [extract(sigma, grid.bounds, density_level(grid.voxel_size, tau))
+              for tau in optical_depths]
+    seen, hits = silhouettes(model, view, meshes, origins, directions)
     out = []
-    for tau in optical_depths:
-        mesh = extract(sigma, grid.bounds, density_level(grid.voxel_size, tau))
-        if len(mesh.faces) == 0:
-            out.append(0.0)
-            continue
-        hit = np.asarray(mesh_scene(mesh).ray_intersect(mi.Ray3f(o, d)).is_valid())
+    for hit in hits:
         union = np.count_nonzero(hit | seen)
         out.append(np.count_nonzero(hit & seen) / union if union else 0.0)
     return out

@@ -129,13 +129,17 @@ class Evaluator:
         self.ctx = ctx
         self.heldout = [int(i) for i in np.flatnonzero(ctx.frames.heldout)]
         self.gt = GroundTruth(ctx.gt) if ctx.gt is not None else None
+        ds, cfg = ctx.dataset, ctx.cfg
+        # Built once: each model caches its light maps' geometry.
+        self._models = {fitted: ShadowModel(ds.lights, ds.receivers, ctx.bounds, config)
+                        for fitted, config in ((True, shadow_config(cfg)),
+                                               (False, ShadowConfig(test=cfg.shadow_test)))}
+        self._last_mesh: tuple | None = None
 
     def model(self, fitted: bool = True) -> ShadowModel:
         """The forward model for a fitted grid's marched view, or (``fitted=False``) for a
         grid marched as it is (the carving baseline's)."""
-        ds, cfg = self.ctx.dataset, self.ctx.cfg
-        config = shadow_config(cfg) if fitted else ShadowConfig(test=cfg.shadow_test)
-        return ShadowModel(ds.lights, ds.receivers, self.ctx.bounds, config)
+        return self._models[fitted]
 
     def view(self, grid: DensityGrid) -> DensityGrid:
         """What the forward model marches for a fitted grid."""
@@ -164,10 +168,19 @@ class Evaluator:
                             self.view(grid), self.ctx.frames)
 
     def mesh(self, grid: DensityGrid) -> tuple[trimesh.Trimesh, LevelChoice]:
-        """The fit's mesh: the density's level set at the rule's optical depth."""
+        """The fit's mesh: the density's level set at the rule's optical depth.
+
+        The last result is kept with the raw values it was cut from (the trainer
+        replaces ``grid.raw`` every step), so the fit's final mesh does not rerun the
+        rule that its last evaluation just ran.
+        """
+        if self._last_mesh is not None and self._last_mesh[0] is grid.raw:
+            return self._last_mesh[1:]
         choice = self.level(grid)
         level = density_level(grid.voxel_size, choice.optical_depth)
-        return extract(grid.sigma_numpy(), grid.bounds, level), choice
+        mesh = extract(grid.sigma_numpy(), grid.bounds, level)
+        self._last_mesh = (grid.raw, mesh, choice)
+        return mesh, choice
 
 
 def write_jsonl(path: Path, trainer: Trainer) -> None:
