@@ -52,8 +52,8 @@ def main() -> int:
 
 def table(summary: dict) -> str:
     head = ("| scene | IoU fit / carve | Chamfer fit / carve | F-score fit / carve "
-            "| held-out mask IoU fit / carve | fit time (s) | peak MB |")
-    rows = [head, "|---|---|---|---|---|---|---|"]
+            "| held-out mask IoU fit / carve | mesh's mask IoU | fit time (s) | peak MB |")
+    rows = [head, "|---|---|---|---|---|---|---|---|"]
     for name, m in summary.items():
         f, c = m.get("fit", {}), m["carve"]
 
@@ -62,8 +62,9 @@ def table(summary: dict) -> str:
                 return "—"
             return f"{fmt.format(f[key]) if key in f else '—'} / {fmt.format(c[key])}"
 
+        mesh_iou = f"{f['mesh_mask_iou']:.3f}" if "mesh_mask_iou" in f else "—"
         rows.append(f"| {name} | {pair('volumetric_iou')} | {pair('chamfer', '{:.4f}')} | "
-                    f"{pair('fscore')} | {pair('mask_iou')} | {m['time']['total_s']:.0f} | "
+                    f"{pair('fscore')} | {pair('mask_iou')} | {mesh_iou} | {m['time']['total_s']:.0f} | "
                     f"{m['peak_memory_mb']:.0f} |")
     return "\n".join(rows)
 

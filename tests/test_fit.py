@@ -62,8 +62,8 @@ def test_every_preset_runs(preset, tiny, tmp_path):
                  "metrics.jsonl", "loss.png", "masks.png", "meshes.png", "report.md",
                  "carve_mesh.ply"):
         assert (tmp_path / "run" / name).is_file(), name
-    assert set(metrics["fit"]) >= {"mask_iou", "pixel_error", "volumetric_iou", "chamfer",
-                                   "fscore"}
+    assert set(metrics["fit"]) >= {"mask_iou", "mesh_mask_iou", "pixel_error", "volumetric_iou",
+                                   "chamfer", "fscore"}
     assert json.loads((tmp_path / "run" / "metrics.json").read_text())["method"] == "fit"
 
 
@@ -78,11 +78,10 @@ def test_carve_method_and_depth_test(tiny, tmp_path):
 def test_sphere_is_recovered(tmp_path):
     """A sphere under 8 lights, 24 views of 32 px, fitted at 16^3 then 32^3.
 
-    The fit issue asks for IoU >= 0.9 here; this asserts what the method reaches
-    today (measured 0.80 with the silhouette level rule, 0.69 cut at ln 2; carving
-    alone 0.60), so that a regression shows. See
-    docs/results.md. The schedule is its own (sigma 2 -> 1 px, 80 + 80 steps): the
-    quick preset's sigma of 3 px is coarse for 32 px images (it reaches 0.35 here).
+    The fit issue asks for volumetric IoU >= 0.9 here (measured 0.92 with the
+    default 4-voxel shadow bias, no binarisation and the mesh cut at sigma h = 0.1;
+    carving alone 0.60). The schedule is its own (sigma 2 -> 1 px, 80 + 80 steps):
+    the quick preset's sigma of 3 px is coarse for 32 px images.
     """
     data = sphere_dataset(tmp_path)
     stages = [{"resolution": 16, "sigma_px": 2.0, "iterations": 80, "lr": 0.3},
@@ -90,7 +89,7 @@ def test_sphere_is_recovered(tmp_path):
     cfg = merge(PRESETS["quick"], {"data": {"image_size": 32}, "carve": {"resolution": 32},
                                    "stages": stages}, "test")
     metrics = run_fit(data, tmp_path / "run", cfg)
-    assert metrics["fit"]["volumetric_iou"] >= 0.75
+    assert metrics["fit"]["volumetric_iou"] >= 0.9
     assert metrics["fit"]["volumetric_iou"] > metrics["carve"]["volumetric_iou"]
     assert metrics["fit"]["mask_iou"] > 0.8
 
@@ -192,14 +191,14 @@ def test_outline_pixels_all_see_the_object(tmp_path):
 
 
 def test_mesh_level_follows_the_configured_rule(tiny, tmp_path):
-    fixed = merge(shrunk("quick"), {"mesh": {"rule": "fixed"}}, "test")
-    base = run_fit(tiny, tmp_path / "a", fixed)
-    assert base["surface_optical_depth"] == pytest.approx(np.log(2))
-    cfg = merge(fixed, {"mesh": {"surface_optical_depth": 0.1}}, "test")
+    base = run_fit(tiny, tmp_path / "a", shrunk("quick"))
+    assert base["level"]["rule"] == "fixed" and base["surface_optical_depth"] == 0.1
+    cfg = merge(shrunk("quick"), {"mesh": {"surface_optical_depth": 0.05}}, "test")
     lower = run_fit(tiny, tmp_path / "b", cfg)
-    assert lower["density_level"] == pytest.approx(base["density_level"] * 0.1 / np.log(2))
-    assert lower["surface_optical_depth"] == 0.1
-    chosen = run_fit(tiny, tmp_path / "c", shrunk("quick"))
+    assert lower["density_level"] == pytest.approx(base["density_level"] * 0.5)
+    assert lower["surface_optical_depth"] == 0.05
+    chosen = run_fit(tiny, tmp_path / "c", merge(shrunk("quick"), {"mesh": {"rule": "silhouette"}},
+                                                 "test"))
     agreement = chosen["level"]["silhouette_iou"]
     assert chosen["level"]["rule"] == "silhouette" and len(agreement) == 4
     assert agreement[f"{chosen['surface_optical_depth']:.4g}"] == max(agreement.values())

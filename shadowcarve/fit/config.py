@@ -78,8 +78,10 @@ class RegConfig:
 
     tv: float = 1e-3
     """Total variation of the raw grid (smoothness)."""
-    binary: float = 0.05
-    """Pushes every voxel's opacity toward 0 or 1: ``mean(alpha (1 - alpha))``."""
+    binary: float = 0.0
+    """Pushes every voxel's opacity toward 0 or 1: ``mean(alpha (1 - alpha))``. Off by
+    default: with the shadow bias at 4 voxels it cost IoU on the bundled scenes (at
+    0.05, bunny_lights8 fell from 0.86 to 0.66; docs/fit.md, regularisers)."""
     sparsity: float = 0.0
     """Prefers empty space: ``mean(alpha)`` (cavities are filled at mesh extraction)."""
     hull: bool = True
@@ -99,23 +101,28 @@ class ModelConfig:
     of the linearly upsampled raw values (post-activation): sharper surfaces for the
     same parameters. Samples per coarse voxel, the shadow bias and the light map's
     resolution stay as they are at 1."""
+    shadow_bias_voxels: float = 4.0
+    """Transmittance test: light path skipped next to a camera sample, in voxels of the
+    fit's grid (``ShadowConfig.shadow_bias_voxels``). A short bias lets a lit face
+    shadow itself through its own density ramp, which erodes lit faces as the fit goes
+    on; 4 was best of 2, 3, 4 and 6 on the bundled scenes (docs/fit.md)."""
 
 
 @dataclass(frozen=True)
 class MeshConfig:
     """Where the mesh is cut from the fitted density."""
 
-    rule: str = "silhouette"
+    rule: str = "fixed"
     """``fixed``: the level set ``sigma * h = surface_optical_depth``. ``silhouette``:
-    of the levels ``surface_optical_depth * f`` for ``f`` in ``fractions``, the one whose
-    mesh silhouettes agree best with the fitted density's own opacity silhouettes from
-    12 training cameras (``fit/level.py``; no ground truth involved)."""
+    of the levels ``ln 2 * f`` for ``f`` in ``fractions``, the one whose mesh
+    silhouettes agree best with the fitted density's own opacity silhouettes from 12
+    training cameras (``fit/level.py``). Neither looks at a ground truth."""
     surface_optical_depth: float = SURFACE_OPTICAL_DEPTH
-    """Optical depth of one voxel length at the surface (default ln 2: one voxel
-    absorbs half the light); the ``fixed`` rule's level, the ``silhouette`` rule's
-    highest candidate."""
+    """The ``fixed`` rule's optical depth of one voxel length at the surface (default
+    0.1: one voxel absorbs 10 % of the light)."""
     fractions: tuple = (1.0, 0.5, 0.25, 0.1)
-    """The ``silhouette`` rule's candidates, as fractions of ``surface_optical_depth``."""
+    """The ``silhouette`` rule's candidates, as fractions of ln 2 (one voxel absorbs
+    half the light)."""
 
 
 @dataclass(frozen=True)
@@ -177,7 +184,7 @@ def shadow_config(cfg: FitConfig, samples_per_voxel: float = 2.0):
     f = cfg.model.supersample
     base = ShadowConfig()
     return ShadowConfig(test=cfg.shadow_test, samples_per_voxel=samples_per_voxel / f,
-                        shadow_bias_voxels=base.shadow_bias_voxels * f,
+                        shadow_bias_voxels=cfg.model.shadow_bias_voxels * f,
                         light_res_factor=base.light_res_factor / f)
 
 

@@ -10,6 +10,10 @@ candidate level whose ray-traced silhouettes agree best (IoU) with the opacity
 silhouettes of the field the forward model marches, seen from a fixed set of
 training cameras: the mesh shows what the fitted density shows. The candidates
 and the cameras are fixed in advance; nothing here looks at a ground truth.
+
+Since the fit no longer binarises its density (``reg.binary = 0``), the default is
+the ``fixed`` rule at ``sigma h = 0.1``: on the bundled scenes the silhouette rule
+picked levels 0.03-0.4 IoU worse than that (docs/fit.md, step 5).
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from ..cameras import pixel_rays
 from ..model.grid import DensityGrid
 from ..model.shadow import ShadowModel
 from .frames import FrameSet
-from .mesh import density_level, extract
+from .mesh import HALF_ABSORBING, density_level, extract
 from .metrics import mesh_scene
 
 #: Training cameras the silhouettes are compared from (evenly spread).
@@ -88,13 +92,13 @@ def silhouette_agreement(model: ShadowModel, grid: DensityGrid, view: DensityGri
     return out
 
 
-def choose_level(rule: str, base: float, fractions, model: ShadowModel, grid: DensityGrid,
+def choose_level(rule: str, fixed: float, fractions, model: ShadowModel, grid: DensityGrid,
                  view: DensityGrid, frames: FrameSet) -> LevelChoice:
-    """The surface optical depth by ``rule``: ``fixed`` (``base``) or ``silhouette``
-    (the best of ``base * f`` for ``f`` in ``fractions``; ties go to the higher level)."""
+    """The surface optical depth by ``rule``: ``fixed`` (``fixed``) or ``silhouette``
+    (the best of ``ln 2 * f`` for ``f`` in ``fractions``; ties go to the higher level)."""
     if rule == "fixed":
-        return LevelChoice(base, {})
-    taus = [base * f for f in fractions]
+        return LevelChoice(fixed, {})
+    taus = [HALF_ABSORBING * f for f in fractions]
     origins, directions = camera_rays(frames)
     scores = silhouette_agreement(model, grid, view, origins, directions, taus)
     best = int(np.argmax(scores))

@@ -15,8 +15,13 @@ from skimage.measure import marching_cubes
 
 from ..elements import Bounds
 
-#: Optical depth of one voxel at the surface.
-SURFACE_OPTICAL_DEPTH = float(np.log(2.0))
+#: Optical depth of one voxel at the surface where the mesh is cut by default (one
+#: voxel length absorbs 10 % of the light). Set from the level sweep in docs/fit.md
+#: (step 5): the best mean volumetric IoU over the bundled scenes and the test sphere.
+SURFACE_OPTICAL_DEPTH = 0.1
+
+#: One voxel length absorbs half the light: the ``silhouette`` rule's reference level.
+HALF_ABSORBING = float(np.log(2.0))
 
 
 def density_level(voxel_size: float, optical_depth: float = SURFACE_OPTICAL_DEPTH) -> float:

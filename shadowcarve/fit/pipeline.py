@@ -31,6 +31,7 @@ from .config import FitConfig, save_toml, shadow_config
 from .evaluate import heldout_metrics, predict_frame
 from .frames import FrameSet, load_frames
 from .level import LevelChoice, choose_level
+from .mesh_masks import mask_iou
 from .mesh import density_level, extract
 from .metrics import GroundTruth, geometry
 from .region import hull_bounds, start_region
@@ -147,9 +148,14 @@ class Evaluator:
 
     def numbers(self, grid: DensityGrid, mesh: trimesh.Trimesh | None,
                 fitted: bool = True) -> dict:
-        """Held-out mask metrics, and geometry metrics of ``mesh`` (unless None)."""
+        """Held-out mask metrics of the density and, for ``mesh`` (unless None), of the
+        mesh's exact shadow masks (``mesh_mask_iou``) and the geometry metrics."""
         view = self.view(grid) if fitted else grid
-        out = heldout_metrics(self.model(fitted), view, self.ctx.dataset, self.heldout)
+        ctx = self.ctx
+        out = heldout_metrics(self.model(fitted), view, ctx.dataset, self.heldout)
+        if mesh is not None and self.heldout:
+            out["mesh_mask_iou"] = mask_iou([mesh], ctx.frames, self.heldout,
+                                            ctx.dataset.lights, ctx.dataset.receivers)[0]
         if self.gt is not None and mesh is not None:
             out.update(geometry(mesh, self.gt).to_json())
         return out

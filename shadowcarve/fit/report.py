@@ -89,6 +89,7 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
     """``report.md``: the metrics table, the timings and the figures."""
     lines = [f"# shadowcarve fit: {metrics.get('input', '')}", ""]
     rows = [("held-out mask IoU", "mask_iou"), ("held-out pixel error", "pixel_error"),
+            ("held-out mask IoU of the mesh (exact shadows)", "mesh_mask_iou"),
             ("volumetric IoU", "volumetric_iou"), ("Chamfer / diagonal", "chamfer"),
             ("F-score @ 1 %", "fscore")]
     lines += ["| metric | fit | carving baseline |", "|---|---|---|"]
@@ -102,7 +103,7 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
               f"Peak memory: {metrics['peak_memory_mb']:.0f} MB.", "",
               f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. "
               f"Mesh density level: sigma = {metrics['density_level']:.3g} (one voxel's "
-              f"optical depth {metrics.get('surface_optical_depth', 0.6931):.3g}, "
+              f"optical depth {metrics.get('surface_optical_depth', 0.1):.3g}, "
               f"{metrics.get('level', {}).get('rule', 'fixed')} rule).", ""]
     lines += [f"![{Path(img).stem}]({img})" for img in images]
     lines += ["", "## Configuration", "", "```toml", cfg_text.strip(), "```", ""]

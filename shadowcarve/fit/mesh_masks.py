@@ -1,0 +1,127 @@
+"""Exact shadow masks of a mesh: what the training masks would be if the mesh were the object.
+
+A candidate mesh, the dataset's known receivers and its lights make a small
+Mitsuba scene that is ray traced exactly as ``synth`` renders ground truth: one
+ray through each pixel centre, then one shadow ray toward the frame's light. A
+pixel is in shadow when its ray meets a surface that the light does not reach
+(occluded, lit from the other side, or outside a spot light's cone); a ray that
+meets nothing is not in shadow. A fit reports the IoU of its mesh's masks with
+the held-out masks (``mesh_mask_iou``): how well the mesh itself, not the
+density it was cut from, explains shadows it was not fitted to.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from ..elements import Light, Receiver
+from .frames import FrameSet
+
+
+def _mesh_shape(mesh: trimesh.Trimesh):
+    import mitsuba as mi
+
+    shape = mi.Mesh("candidate", len(mesh.vertices), len(mesh.faces))
+    params = mi.traverse(shape)
+    params["vertex_positions"] = mi.Float(np.asarray(mesh.vertices, np.float32).ravel())
+    params["faces"] = mi.UInt32(np.asarray(mesh.faces, np.uint32).ravel())
+    params.update()
+    return shape
+
+
+def _receiver_shape(rec: Receiver):
+    import mitsuba as mi
+
+    # Mitsuba's rectangle spans [-1, 1]^2 of its local xy plane, normal +z.
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = rec.axis_u, rec.axis_v, rec.normal, rec.center
+    return mi.load_dict({"type": "rectangle", "to_world": mi.ScalarTransform4f(m.tolist())})
+
+
+def occluder_scene(mesh: trimesh.Trimesh, receivers: list[Receiver]):
+    """A Mitsuba scene of ``mesh`` (if it has faces) and the receivers, for ray casting."""
+    import mitsuba as mi
+
+    shapes = {f"receiver_{k}": _receiver_shape(r) for k, r in enumerate(receivers)}
+    if len(mesh.faces):
+        shapes["mesh"] = _mesh_shape(mesh)
+    return mi.load_dict({"type": "scene", **shapes})
+
+
+def _outside_cone(light: Light, to_light: np.ndarray) -> np.ndarray:
+    if light.type != "spot":
+        return np.zeros(len(to_light), bool)
+    cos_cut = np.cos(np.radians(light.cutoff_angle_deg))
+    return (-to_light @ np.asarray(light.direction)) < cos_cut
+
+
+def shadow_masks(scene, light: Light, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Exact shadow state of each camera ray's first surface under ``light``.
+
+    Parameters
+    ----------
+    scene : mi.Scene
+        The occluders (``occluder_scene``).
+    light : Light
+    origins, directions : numpy.ndarray, shape (N, 3)
+
+    Returns
+    -------
+    numpy.ndarray, bool (N,)
+    """
+    import mitsuba as mi
+
+    if not len(scene.shapes()):
+        return np.zeros(len(origins), bool)
+    ray = mi.Ray3f(mi.Point3f(*origins.T.astype(np.float32)),
+                   mi.Vector3f(*directions.T.astype(np.float32)))
+    si = scene.ray_intersect(ray)
+    valid = np.asarray(si.is_valid(), bool)
+    points = np.asarray(si.p, np.float64).reshape(3, -1).T
+    normals = np.asarray(si.n, np.float64).reshape(3, -1).T
+    to_light, dist = light.toward(np.where(valid[:, None], points, 0.0))
+    # A surface is lit from the side the viewer is on (two-sided surfaces, as synth does).
+    same_side = np.einsum("ij,ij->i", normals, to_light) * \
+        np.einsum("ij,ij->i", normals, -directions) > 0
+    shadow_ray = si.spawn_ray(mi.Vector3f(*to_light.T.astype(np.float32)))
+    shadow_ray.maxt = mi.Float(np.where(np.isfinite(dist), dist * (1 - 1e-4), np.inf)
+                               .astype(np.float32))
+    occluded = np.asarray(scene.ray_test(shadow_ray, mi.Bool(valid & same_side)), bool)
+    return valid & (~same_side | occluded | _outside_cone(light, to_light))
+
+
+def mask_iou(meshes, frames: FrameSet, chosen, lights: list[Light],
+             receivers: list[Receiver]) -> list[float]:
+    """IoU of each mesh's exact shadow masks with the masks of frames ``chosen``
+    (working-resolution coverage > 1/2), pooled over the frames.
+
+    Parameters
+    ----------
+    meshes : sequence of trimesh.Trimesh
+    frames : FrameSet
+    chosen : sequence of int
+        Frame indices (e.g. the held-out frames).
+
+    Returns
+    -------
+    list of float
+        One IoU per mesh; 0 where neither mask has a shadow pixel.
+    """
+    chosen = np.asarray(chosen, int)
+    origins, directions = frames.rays()
+    n = frames.n_pixels
+    target = frames.masks[chosen].reshape(len(chosen), -1) > 0.5
+    out = []
+    for mesh in meshes:
+        scene = occluder_scene(mesh, receivers)
+        inter = union = 0
+        for light in np.unique(frames.frame_light[chosen]):
+            rows = np.flatnonzero(frames.frame_light[chosen] == light)
+            pix = (frames.frame_camera[chosen[rows]][:, None] * n + np.arange(n)).ravel()
+            pred = shadow_masks(scene, lights[light], origins[pix], directions[pix])
+            tgt = target[rows].ravel()
+            inter += np.count_nonzero(pred & tgt)
+            union += np.count_nonzero(pred | tgt)
+        out.append(float(inter / union) if union else 0.0)
+    return out
