@@ -2,11 +2,13 @@
 """How much the mesh's density level matters: re-cut fitted grids at other levels.
 
     python scripts/mesh_levels.py runs/results-default/bunny_lights8 runs/results-default/cuboid
+    python scripts/mesh_levels.py --optical-depths 0.05 0.1 0.2 runs/results-default/torus
     python scripts/mesh_levels.py --self-consistency runs/results-default/bunny
 
 For every run folder (its ``density.npz`` and ``metrics.json``) and every level
-``sigma * h = f * ln 2``: the volumetric IoU and Chamfer distance of that cut
-against the dataset's ground truth (no refit). With ``--self-consistency`` also,
+``sigma * h`` in ``--optical-depths`` (h the fitted grid's voxel size): the
+volumetric IoU, Chamfer distance and F-score of that cut against the dataset's
+ground truth (no refit). With ``--self-consistency`` also,
 without any ground truth, the agreement of the cut's silhouettes (ray-traced
 from 12 training cameras) with the fitted density's own predicted opacity
 silhouettes (opacity > 0.5) from the same cameras: IoU and area ratio.
@@ -21,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-FACTORS = (1.0, 0.5, 0.25, 0.1)
+#: Default levels: ln 2 (one voxel absorbs half the light) down to 0.03.
+OPTICAL_DEPTHS = (0.693, 0.35, 0.2, 0.15, 0.1, 0.07, 0.05, 0.03)
 
 
 def silhouettes(ds, grid, meshes, cfg):
@@ -43,6 +46,8 @@ def silhouettes(ds, grid, meshes, cfg):
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", help="fit run folders")
+    parser.add_argument("--optical-depths", nargs="+", type=float, default=OPTICAL_DEPTHS,
+                        help="levels sigma * h to cut at")
     parser.add_argument("--self-consistency", action="store_true")
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -66,17 +71,17 @@ def main() -> int:
         grid = DensityGrid(Bounds.from_json(data["bounds"].tolist()), res,
                            np.asarray(data["raw"]).reshape((res,) * 3))
         meshes = [extract(data["sigma"], grid.bounds,
-                          density_level(grid.voxel_size, f * np.log(2))) for f in FACTORS]
+                          density_level(grid.voxel_size, tau)) for tau in args.optical_depths]
         gt = GroundTruth(trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")) \
             if ds.gt_mesh_path else None
         cfg = merge(PRESETS["default"], load_toml(run / "config.toml"), str(run))
         sil = silhouettes(ds, grid, meshes, cfg) if args.self_consistency else None
         cells = []
-        for k, f in enumerate(FACTORS):
-            text = f"{f:g} ln2:"
+        for k, tau in enumerate(args.optical_depths):
+            text = f"{tau:g}:"
             if gt is not None:
                 g = geometry(meshes[k], gt)
-                text += f" IoU {g.iou:.3f} Chamfer {g.chamfer:.4f}"
+                text += f" IoU {g.iou:.3f} Chamfer {g.chamfer:.4f} F {g.fscore:.3f}"
             if sil is not None:
                 text += f" silhouette IoU {sil[k][0]:.3f} area {sil[k][1]:.2f}"
             cells.append(text)

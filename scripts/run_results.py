@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 SCENES = ["bunny", "bunny_lights8", "cuboid", "chair", "vase", "eccv", "bunny_onecam",
-          "bunny_sun", "bunny_photo"]
+          "bunny_sun", "bunny_photo", "torus"]
 
 
 def main() -> int:

@@ -158,18 +158,26 @@ def shadow_volume(frames: FrameSet, light_index: int, light: Light, receivers: l
     f = dr.fma(direction, dr.select(on_floor, t_floor, 0.0), points)
     seen = dr.zeros(mi.Float, n)
     dark = dr.zeros(mi.Float, n)
+    dr.eval(f, on_floor)
     intr = frames.intrinsics
     for frame in np.flatnonzero(frames.train & (frames.frame_light == light_index)):
-        w2c = np.linalg.inv(frames.cameras[frames.frame_camera[frame]])
-        q = mi.Matrix4f(w2c.astype(np.float32)) @ mi.Point4f(f.x, f.y, f.z, 1.0)
+        # One small kernel per frame, the same for every frame: the camera and the frame's
+        # offset are opaque. (Left lazy with literal cameras, all frames became one kernel
+        # of ~37k operations that took LLVM 26 s to compile with 8 lights.)
+        w2c = mi.Matrix4f(np.linalg.inv(frames.cameras[frames.frame_camera[frame]])
+                          .astype(np.float32))
+        dr.make_opaque(w2c)
+        offset = dr.opaque(mi.UInt32, int(frame) * frames.n_pixels)
+        q = w2c @ mi.Point4f(f.x, f.y, f.z, 1.0)
         depth = -q.z
         u = intr.cx + intr.fl_x * q.x / dr.maximum(depth, 1e-9)
         v = intr.cy - intr.fl_y * q.y / dr.maximum(depth, 1e-9)
         inside = on_floor & (depth > 0) & (u >= 0) & (u < intr.w) & (v >= 0) & (v < intr.h)
         pix = mi.UInt32(dr.clip(v, 0, intr.h - 1)) * intr.w + mi.UInt32(dr.clip(u, 0, intr.w - 1))
-        cov = dr.gather(mi.Float, coverage, frame * frames.n_pixels + pix, inside)
+        cov = dr.gather(mi.Float, coverage, offset + pix, inside)
         seen += dr.select(inside, 1.0, 0.0)
         dark += dr.select(inside & (cov > 0.01), 1.0, 0.0)
+        dr.eval(seen, dark)
     return (seen == 0) | (dark > dark_fraction * seen)
 
 

@@ -143,12 +143,25 @@ def sphere() -> trimesh.Trimesh:
     return _on_floor(trimesh.creation.icosphere(subdivisions=5, radius=0.5))
 
 
+def torus() -> trimesh.Trimesh:
+    """A ring (major radius 0.35, tube radius 0.15) tilted 30 degrees about x, on the floor.
+
+    Genus one and leaning: its hole is seen open from some cameras and closed from others.
+    """
+    ring = trimesh.creation.torus(major_radius=0.35, minor_radius=0.15,
+                                  major_sections=96, minor_sections=48)
+    # trimesh's torus lies in the xy plane; turn it to lie on the floor (xz), then tilt it.
+    ring.apply_transform(trimesh.transformations.rotation_matrix(np.radians(90 + 30), [1, 0, 0]))
+    return _on_floor(ring)
+
+
 GENERATORS: dict[str, Callable[[], trimesh.Trimesh]] = {
     "bunny": bunny,
     "bunny_painted": bunny_painted,
     "chair": chair,
     "vase": vase,
     "sphere": sphere,
+    "torus": torus,
     **{f"eccv_{i}": (lambda i=i: _letters()[i]) for i in range(4)},
 }
 
