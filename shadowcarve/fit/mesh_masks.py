@@ -17,17 +17,7 @@ import trimesh
 
 from ..elements import Light, Receiver
 from .frames import FrameSet
-
-
-def _mesh_shape(mesh: trimesh.Trimesh):
-    import mitsuba as mi
-
-    shape = mi.Mesh("candidate", len(mesh.vertices), len(mesh.faces))
-    params = mi.traverse(shape)
-    params["vertex_positions"] = mi.Float(np.asarray(mesh.vertices, np.float32).ravel())
-    params["faces"] = mi.UInt32(np.asarray(mesh.faces, np.uint32).ravel())
-    params.update()
-    return shape
+from .metrics import mesh_shape
 
 
 def _receiver_shape(rec: Receiver):
@@ -45,7 +35,7 @@ def occluder_scene(mesh: trimesh.Trimesh, receivers: list[Receiver]):
 
     shapes = {f"receiver_{k}": _receiver_shape(r) for k, r in enumerate(receivers)}
     if len(mesh.faces):
-        shapes["mesh"] = _mesh_shape(mesh)
+        shapes["mesh"] = mesh_shape(mesh)
     return mi.load_dict({"type": "scene", **shapes})
 
 

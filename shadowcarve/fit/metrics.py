@@ -26,8 +26,8 @@ SURFACE_SAMPLES = 100_000
 FSCORE_THRESHOLD = 0.01
 
 
-def mesh_scene(mesh: trimesh.Trimesh):
-    """A Mitsuba scene holding just ``mesh`` (for ray casting)."""
+def mesh_shape(mesh: trimesh.Trimesh):
+    """``mesh`` as a Mitsuba shape (``mi.Mesh``)."""
     import mitsuba as mi
 
     shape = mi.Mesh("m", len(mesh.vertices), len(mesh.faces))
@@ -35,7 +35,14 @@ def mesh_scene(mesh: trimesh.Trimesh):
     params["vertex_positions"] = mi.Float(np.asarray(mesh.vertices, np.float32).ravel())
     params["faces"] = mi.UInt32(np.asarray(mesh.faces, np.uint32).ravel())
     params.update()
-    return mi.load_dict({"type": "scene", "mesh": shape})
+    return shape
+
+
+def mesh_scene(mesh: trimesh.Trimesh):
+    """A Mitsuba scene holding just ``mesh`` (for ray casting)."""
+    import mitsuba as mi
+
+    return mi.load_dict({"type": "scene", "mesh": mesh_shape(mesh)})
 
 
 def inside_mesh(mesh: trimesh.Trimesh, points: np.ndarray, max_crossings: int = 64) -> np.ndarray:
