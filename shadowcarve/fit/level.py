@@ -12,8 +12,9 @@ training cameras: the mesh shows what the fitted density shows. The candidates
 and the cameras are fixed in advance; nothing here looks at a ground truth.
 
 Since the fit no longer binarises its density (``reg.binary = 0``), the default is
-the ``fixed`` rule at ``sigma h = 0.1``: on the bundled scenes the silhouette rule
-picked levels 0.03-0.4 IoU worse than that (docs/fit.md, step 5).
+the ``fixed`` rule at ``sigma h = 0.1``: on the bundled scenes and the test sphere the
+silhouette rule picked levels whose volumetric IoU was 0.01-0.22 lower than that
+(docs/fit.md, step 5).
 """
 
 from __future__ import annotations
