@@ -2,7 +2,7 @@
 """How much the mesh's density level matters: re-cut fitted grids at other levels.
 
     python scripts/mesh_levels.py runs/results-default/bunny_lights8 runs/results-default/cuboid
-    python scripts/mesh_levels.py --optical-depths 0.05 0.1 0.2 runs/results-default/torus
+    python scripts/mesh_levels.py --optical-depths 0.05,0.1,0.2 runs/results-default/torus
     python scripts/mesh_levels.py --self-consistency runs/results-default/bunny
 
 For every run folder (its ``density.npz`` and ``metrics.json``) and every level
@@ -46,8 +46,8 @@ def silhouettes(ds, grid, meshes, cfg):
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", help="fit run folders")
-    parser.add_argument("--optical-depths", nargs="+", type=float, default=OPTICAL_DEPTHS,
-                        help="levels sigma * h to cut at")
+    parser.add_argument("--optical-depths", type=lambda text: [float(v) for v in text.split(",")],
+                        default=OPTICAL_DEPTHS, help="levels sigma * h to cut at, comma-separated")
     parser.add_argument("--self-consistency", action="store_true")
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))

@@ -36,7 +36,7 @@ def main() -> int:
         start = time.perf_counter()
         done = subprocess.run([sys.executable, "-m", "shadowcarve", "fit", f"scenes/{name}.xml",
                                "--preset", args.preset, "--out", str(run)],
-                              capture_output=True, text=True)
+                              capture_output=True, text=True, check=False)
         if done.returncode != 0:
             print(f"{name}: failed: {done.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
             continue
@@ -57,7 +57,7 @@ def table(summary: dict) -> str:
     for name, m in summary.items():
         f, c = m.get("fit", {}), m["carve"]
 
-        def pair(key, fmt="{:.3f}"):
+        def pair(key, fmt="{:.3f}", f=f, c=c):
             if key not in c:
                 return "—"
             return f"{fmt.format(f[key]) if key in f else '—'} / {fmt.format(c[key])}"

@@ -7,7 +7,7 @@ from shadowcarve.data.dataset import load_dataset
 from shadowcarve.fit.frames import load_frames
 from shadowcarve.fit.mesh_masks import mask_iou
 
-from .test_fit import RING, sphere_dataset
+from .test_fit import sphere_dataset
 
 SPOT = ('<emitter type="spot"><float name="cutoff_angle" value="12"/><transform name="to_world">'
         '<lookat origin="1, 3, 0.5" target="0, 0.2, 0" up="0, 0, 1"/></transform></emitter>')

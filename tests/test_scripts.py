@@ -1,8 +1,8 @@
 """The study scripts run (their quick modes) and their helpers are right."""
 
 import csv
-import json
 import importlib.util
+import json
 import subprocess
 import sys
 
@@ -67,3 +67,19 @@ def test_one_light_ambiguity_gives_the_same_masks(tmp_path):
     assert row["differing_fraction"] < 1e-4
     assert row["volumetric_iou_vs_truth"] < 0.5
     assert row["best_iou_on_both"] < 0.95
+
+
+def test_mesh_levels_recuts_a_fit(tmp_path):
+    """scripts/mesh_levels.py re-cuts a finished fit at the given levels, with GT metrics."""
+    from shadowcarve.fit.pipeline import run_fit
+
+    from .test_fit import shrunk, sphere_dataset
+
+    data = sphere_dataset(tmp_path, views=8, size=16)
+    run_fit(data, tmp_path / "run", shrunk("quick"))
+    done = subprocess.run([sys.executable, "scripts/mesh_levels.py", "--optical-depths", "0.1,0.7",
+                           str(tmp_path / "run")], cwd=REPO, capture_output=True,
+                          text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    line = done.stdout.strip().splitlines()[-1]
+    assert line.startswith("run: 0.1: IoU ") and " | 0.7: IoU " in line
