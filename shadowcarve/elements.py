@@ -81,6 +81,14 @@ class Light:
         length = np.linalg.norm(diff, axis=1)
         return diff / np.maximum(length, 1e-12)[:, None], length
 
+    def in_cone(self, to_light: np.ndarray) -> np.ndarray:
+        """Whether points whose unit directions toward the light are ``to_light`` (N, 3)
+        lie inside its cone: always for point and directional lights; bool (N,)."""
+        if self.type != "spot":
+            return np.ones(len(to_light), bool)
+        cos_cut = np.cos(np.radians(self.cutoff_angle_deg))
+        return (-np.asarray(to_light) @ np.asarray(self.direction)) >= cos_cut
+
     def to_json(self) -> dict:
         out: dict = {"type": self.type}
         for key in ("position", "direction", "intensity", "cutoff_angle_deg", "beam_width_deg"):

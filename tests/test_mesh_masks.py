@@ -22,8 +22,8 @@ def ball(radius: float) -> trimesh.Trimesh:
 def test_the_true_ball_explains_its_masks_and_others_do_not(tmp_path):
     """Under 8 point lights: the ball itself scores near 1; a smaller or a larger ball
     less; no mesh at all (a bare floor is lit everywhere) scores 0."""
-    frames = load_frames(load_dataset(sphere_dataset(tmp_path, views=8, size=32)), 32, 10)
-    ds = load_dataset(tmp_path / "data")
+    ds = load_dataset(sphere_dataset(tmp_path, views=8, size=32))
+    frames = load_frames(ds, 32, 10)
     true, small, large, empty = mask_iou(
         [ball(0.4), ball(0.34), ball(0.46), trimesh.Trimesh()], frames, np.arange(len(frames.train)),
         ds.lights, ds.receivers)

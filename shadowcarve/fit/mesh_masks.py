@@ -39,13 +39,6 @@ def occluder_scene(mesh: trimesh.Trimesh, receivers: list[Receiver]):
     return mi.load_dict({"type": "scene", **shapes})
 
 
-def _outside_cone(light: Light, to_light: np.ndarray) -> np.ndarray:
-    if light.type != "spot":
-        return np.zeros(len(to_light), bool)
-    cos_cut = np.cos(np.radians(light.cutoff_angle_deg))
-    return (-to_light @ np.asarray(light.direction)) < cos_cut
-
-
 def shadow_masks(scene, light: Light, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
     """Exact shadow state of each camera ray's first surface under ``light``.
 
@@ -78,7 +71,7 @@ def shadow_masks(scene, light: Light, origins: np.ndarray, directions: np.ndarra
     shadow_ray.maxt = mi.Float(np.where(np.isfinite(dist), dist * (1 - 1e-4), np.inf)
                                .astype(np.float32))
     occluded = np.asarray(scene.ray_test(shadow_ray, mi.Bool(valid & same_side)), bool)
-    return valid & (~same_side | occluded | _outside_cone(light, to_light))
+    return valid & (~same_side | occluded | ~light.in_cone(to_light))
 
 
 def mask_iou(meshes, frames: FrameSet, chosen, lights: list[Light],

@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from .mesh import SURFACE_OPTICAL_DEPTH
+
 
 def plot_history(history, path: Path) -> None:
     """Mask loss over steps and the evaluation numbers at the end of each stage."""
@@ -103,7 +105,7 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
               f"Peak memory: {metrics['peak_memory_mb']:.0f} MB.", "",
               f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. "
               f"Mesh density level: sigma = {metrics['density_level']:.3g} (one voxel's "
-              f"optical depth {metrics.get('surface_optical_depth', 0.1):.3g}, "
+              f"optical depth {metrics.get('surface_optical_depth', SURFACE_OPTICAL_DEPTH):.3g}, "
               f"{metrics.get('level', {}).get('rule', 'fixed')} rule).", ""]
     lines += [f"![{Path(img).stem}]({img})" for img in images]
     lines += ["", "## Configuration", "", "```toml", cfg_text.strip(), "```", ""]
