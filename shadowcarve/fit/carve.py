@@ -120,6 +120,28 @@ def hull_met(occ, origin, direction, t_stop, bounds: Bounds, res: int):
                         DensityGrid(bounds, res).voxel_size / 2)
 
 
+def pixel_factor(frames: FrameSet, bounds: Bounds, res: int) -> int:
+    """How many times wider than the working pixels carving's evidence pixels must be.
+
+    A pixel whose 3 x 3 neighbourhood is uniform is trusted only as far as the
+    neighbourhood covers at least a carving voxel: with smaller pixels, lit floor points
+    right at a cast shadow's edge send light paths that graze the object and carve the
+    voxels they pass through, and each such hole in the hull lets later rounds see
+    through the object (measured: bunny_lights8 at 128 px, 48^3, carved 15 834 of its
+    16 021 object voxels; at 64 px, 2). The pixel's width is taken at the nearest point
+    of the bounds from the nearest camera (the smallest footprint).
+    """
+    centres = frames.cameras[:, :3, 3]
+    nearest = np.clip(centres, bounds.lo, bounds.hi)
+    distance = float(np.linalg.norm(centres - nearest, axis=1).min())
+    intr = frames.intrinsics
+    footprint = distance / max(intr.fl_x, intr.fl_y)
+    voxel = DensityGrid(bounds, res).voxel_size
+    if footprint <= 0:  # a camera inside the bounds: no footprint bound, keep the pixels
+        return 1
+    return max(1, int(np.ceil(voxel / footprint - 1e-6)))
+
+
 def certain_pixels(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lit, dark) pixels whose 3 x 3 neighbourhood is uniformly lit or dark, bool (F, h, w)."""
     dark = masks > 0.5
@@ -191,6 +213,7 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
     import mitsuba as mi
 
     grid = DensityGrid(bounds, res)
+    frames = frames.coarsened(pixel_factor(frames, bounds, res))
     coverage = mi.Float(frames.masks.ravel())
     inside = dr.full(mi.Bool, True, res**3)
     n_cameras = len(np.unique(frames.frame_camera[frames.train]))

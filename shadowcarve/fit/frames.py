@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,6 +54,16 @@ class FrameSet:
             self._rays = (np.concatenate([p[0] for p in pairs]),
                           np.concatenate([p[1] for p in pairs]))
         return self._rays
+
+    def coarsened(self, factor: int) -> FrameSet:
+        """The same frames with pixels ``factor`` times wider (coverage box-filtered)."""
+        if factor <= 1:
+            return self
+        w = max(1, self.intrinsics.w // factor)
+        h = max(1, round(w * self.intrinsics.h / self.intrinsics.w))
+        masks = np.stack([downsample(m, (h, w)) for m in self.masks])
+        return dataclasses.replace(self, intrinsics=self.intrinsics.scaled(w, h), masks=masks,
+                                   _rays=None)
 
     def targets(self, sigma_px: float) -> np.ndarray:
         """Masks smoothed by a signed distance transform of width ``sigma_px`` working pixels.

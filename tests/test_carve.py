@@ -1,0 +1,55 @@
+"""Conservative carving: what it removes must be empty, whatever the image size."""
+
+import numpy as np
+import pytest
+
+from shadowcarve.data.dataset import load_dataset
+from shadowcarve.fit import carve as carving
+from shadowcarve.fit.frames import load_frames
+from shadowcarve.fit.pipeline import clip_to_receivers
+from shadowcarve.model.grid import DensityGrid
+
+from .test_fit import sphere_dataset
+
+
+@pytest.fixture(scope="module")
+def sharp(tmp_path_factory):
+    """The 8-light sphere (radius 0.4 at y = 0.5), 24 views of 128 px."""
+    return load_dataset(sphere_dataset(tmp_path_factory.mktemp("sharp"), size=128))
+
+
+def carved_away(ds, image_size: int, res: int, factor=None, monkeypatch=None):
+    """(removed, total) voxel centres inside the sphere."""
+    frames = load_frames(ds, image_size, 10)
+    bounds = clip_to_receivers(ds.bounds, ds, frames)
+    if factor is not None:
+        monkeypatch.setattr(carving, "pixel_factor", lambda *args: factor)
+    hull = carving.carve(frames, ds.lights, ds.receivers, bounds, res, 20)
+    grid = DensityGrid(bounds, res)
+    p = grid.node_positions()
+    centres = np.stack([np.asarray(p.x), np.asarray(p.y), np.asarray(p.z)], axis=1)
+    depth = 0.4 - np.linalg.norm(centres - [0.0, 0.5, 0.0], axis=1)
+    inside = depth > 0
+    return int(np.count_nonzero(inside & ~hull.ravel())), int(np.count_nonzero(inside))
+
+
+def test_pixel_factor_keeps_evidence_pixels_a_voxel_wide(sharp):
+    frames = load_frames(sharp, 128, 10)
+    bounds = clip_to_receivers(sharp.bounds, sharp, frames)
+    assert carving.pixel_factor(frames, bounds, 8) > carving.pixel_factor(frames, bounds, 32) >= 1
+    assert carving.pixel_factor(load_frames(sharp, 16, 10), bounds, 32) == 1
+
+
+@pytest.mark.parametrize("res", [16, 24])
+def test_carving_keeps_the_object_with_small_pixels(sharp, res):
+    """128 px images against a coarse carving grid: pixels a fifth of a voxel wide at 16^3
+    (measured without the pixel factor: all 1208 inside centres carved at 16^3, 220 of
+    4224 at 24^3; with it, none)."""
+    lost, inside = carved_away(sharp, 128, res)
+    assert inside > 1000 and lost == 0
+
+
+def test_small_pixels_without_the_factor_carve_the_object(sharp, monkeypatch):
+    """The failure that the pixel factor prevents (so the test above can fail)."""
+    lost, inside = carved_away(sharp, 128, 16, factor=1, monkeypatch=monkeypatch)
+    assert lost > 0.5 * inside
