@@ -83,3 +83,20 @@ def test_mesh_levels_recuts_a_fit(tmp_path):
     assert done.returncode == 0, done.stderr
     line = done.stdout.strip().splitlines()[-1]
     assert line.startswith("run: 0.1: IoU ") and " | 0.7: IoU " in line
+
+
+def test_upsample_jump_evaluates_a_fit_and_its_upsampled_grid(tmp_path):
+    """scripts/upsample_jump.py: one line per resolution, the fitted one first."""
+    from shadowcarve.fit.pipeline import run_fit
+
+    from .test_fit import shrunk, sphere_dataset
+
+    data = sphere_dataset(tmp_path, views=8, size=16)
+    metrics = run_fit(data, tmp_path / "run", shrunk("quick"))
+    done = subprocess.run([sys.executable, "scripts/upsample_jump.py", str(tmp_path / "run"),
+                           "--res", "48"], cwd=REPO, capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    lines = [json.loads(x) for x in done.stdout.strip().splitlines()]
+    assert [x["res"] for x in lines] == [32, 48] and lines[0]["fitted_at"] == 32
+    # As fitted, the script reproduces the fit's own held-out evaluation.
+    assert lines[0]["mask_iou"] == pytest.approx(metrics["fit"]["mask_iou"], abs=1e-3)

@@ -153,15 +153,15 @@ class FitConfig:
     each stage. Evaluation time is not counted in the recorded training time."""
 
 
-# Set from the measurements in docs/accuracy_vs_time.md (bunny, cuboid, ECCV letters):
-# quick is default's schedule cut where its anytime curve flattens (with 48 px images
-# and 32^3 carving): lower Chamfer than the earlier quick on all three scenes and higher
-# IoU on two, in about the same time; default is on or within the
-# seed-to-seed spread of it; best (default with twice the rays per step) has lower
-# Chamfer distance, higher F-score and held-out mask IoU than default on all three at
-# about 1.4x the fit time. More iterations, finer grids (48^3, 64^3) and larger images
-# lowered volumetric IoU there, so no preset uses them.
-_DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 200, 0.2), Stage(32, 1.0, 150, 0.1))
+# Set from the measurements in docs/accuracy_vs_time.md and docs/fit.md (presets):
+# quick is the first two stages with 60 steps at 32^3 (48 px images, 32^3 carving).
+# default ends with a long 48^3 stage: upsampling a converged 32^3 fit first costs
+# mask agreement (bunny_lights8: held-out mask IoU 0.798 -> 0.766 before any step), so
+# a short finer stage (150 steps) ended below the 32^3 fit, and only ~300+ steps at
+# 48^3 win it back and go past it (400 steps: IoU 0.857 -> 0.877, Chamfer 0.0086 ->
+# 0.0073, F 0.686 -> 0.758 on bunny_lights8; the bunny 0.703 -> 0.707). 64^3 after
+# 32^3 was still below after 400 steps. best is default with twice the rays per step.
+_DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 200, 0.2), Stage(48, 1.0, 400, 0.2))
 PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(image_size=48), carve=CarveConfig(resolution=32),
                        stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),

@@ -1,0 +1,58 @@
+"""What upsampling a fitted grid does to its predictions, before any optimiser step.
+
+Loads a finished fit (``RUN/density.npz``) and prints its held-out mask IoU and pixel
+error as fitted and after ``DensityGrid.upsampled`` to each ``--res``, with the run's
+own forward model (the same evaluation as the fit's). A finer stage of the schedule
+starts from the upsampled numbers and has to win back the difference first
+(docs/accuracy_vs_time.md, section 0).
+
+    python scripts/upsample_jump.py runs/results-default/bunny_lights8 --res 48 64
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("run", type=Path, help="a fit's run folder")
+    parser.add_argument("--res", type=int, nargs="+", default=[48, 64],
+                        help="resolutions to upsample to")
+    args = parser.parse_args()
+
+    from shadowcarve.backend import init
+
+    init("cpu")
+    from shadowcarve.data.dataset import load_dataset
+    from shadowcarve.elements import Bounds
+    from shadowcarve.fit.config import PRESETS, load_toml, merge, shadow_config
+    from shadowcarve.fit.evaluate import heldout_metrics
+    from shadowcarve.fit.frames import load_frames
+    from shadowcarve.model.grid import DensityGrid
+    from shadowcarve.model.shadow import ShadowModel
+
+    data = np.load(args.run / "density.npz")
+    ds = load_dataset(json.loads((args.run / "metrics.json").read_text())["dataset"])
+    res = int(data["resolution"])
+    grid = DensityGrid(Bounds.from_json(data["bounds"].tolist()), res,
+                       np.asarray(data["raw"], np.float32).reshape((res,) * 3))
+    cfg = merge(PRESETS["default"], load_toml(args.run / "config.toml"), str(args.run))
+    frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views)
+    heldout = [int(i) for i in np.flatnonzero(frames.heldout)]
+    model = ShadowModel(ds.lights, ds.receivers, grid.bounds, shadow_config(cfg))
+    for r in [res, *args.res]:
+        g = grid if r == res else grid.upsampled(r)
+        numbers = heldout_metrics(model, g.marched(cfg.model.supersample), ds, heldout)
+        print(json.dumps({"res": r, "fitted_at": res, **{k: round(v, 4) for k, v in numbers.items()}}),
+              flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
