@@ -127,9 +127,9 @@ def pixel_factor(frames: FrameSet, bounds: Bounds, res: int) -> int:
     neighbourhood covers at least a carving voxel: with smaller pixels, lit floor points
     right at a cast shadow's edge send light paths that graze the object and carve the
     voxels they pass through, and each such hole in the hull lets later rounds see
-    through the object (measured: bunny_lights8 at 128 px, 48^3, carved 15 834 of its
-    16 021 object voxels; at 64 px, 2). The pixel's width is taken at the nearest point
-    of the bounds from the nearest camera (the smallest footprint).
+    through the object (measured: bunny_lights8 at 128 px, 48^3, carved 17 283 of the
+    17 447 voxel centres inside the bunny; at 64 px, 1). The pixel's width is taken at the
+    nearest point of the bounds from the nearest camera (the smallest footprint).
     """
     centres = frames.cameras[:, :3, 3]
     nearest = np.clip(centres, bounds.lo, bounds.hi)
