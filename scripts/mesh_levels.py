@@ -17,7 +17,6 @@ silhouettes (opacity > 0.5) from the same cameras: IoU and area ratio.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -56,25 +55,17 @@ def main() -> int:
     init("cpu")
     import trimesh
 
-    from shadowcarve.data.dataset import load_dataset
-    from shadowcarve.elements import Bounds
-    from shadowcarve.fit.config import PRESETS, load_toml, merge
     from shadowcarve.fit.mesh import density_level, extract
     from shadowcarve.fit.metrics import GroundTruth, geometry
-    from shadowcarve.model.grid import DensityGrid
+    from shadowcarve.fit.pipeline import load_run
 
     for run in map(Path, args.runs):
-        data = np.load(run / "density.npz")
-        ds = load_dataset(json.loads((run / "metrics.json").read_text())["dataset"],
-                          check_files=False)
-        res = int(data["resolution"])
-        grid = DensityGrid(Bounds.from_json(data["bounds"].tolist()), res,
-                           np.asarray(data["raw"]).reshape((res,) * 3))
-        meshes = [extract(data["sigma"], grid.bounds,
-                          density_level(grid.voxel_size, tau)) for tau in args.optical_depths]
+        ds, grid, cfg = load_run(run, check_files=False)
+        sigma = grid.sigma_numpy()
+        meshes = [extract(sigma, grid.bounds, density_level(grid.voxel_size, tau))
+                  for tau in args.optical_depths]
         gt = GroundTruth(trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")) \
             if ds.gt_mesh_path else None
-        cfg = merge(PRESETS["default"], load_toml(run / "config.toml"), str(run))
         sil = silhouettes(ds, grid, meshes, cfg) if args.self_consistency else None
         cells = []
         for k, tau in enumerate(args.optical_depths):

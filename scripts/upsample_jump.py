@@ -29,20 +29,14 @@ def main() -> int:
     from shadowcarve.backend import init
 
     init("cpu")
-    from shadowcarve.data.dataset import load_dataset
-    from shadowcarve.elements import Bounds
-    from shadowcarve.fit.config import PRESETS, load_toml, merge, shadow_config
+    from shadowcarve.fit.config import shadow_config
     from shadowcarve.fit.evaluate import heldout_metrics
     from shadowcarve.fit.frames import load_frames
-    from shadowcarve.model.grid import DensityGrid
+    from shadowcarve.fit.pipeline import load_run
     from shadowcarve.model.shadow import ShadowModel
 
-    data = np.load(args.run / "density.npz")
-    ds = load_dataset(json.loads((args.run / "metrics.json").read_text())["dataset"])
-    res = int(data["resolution"])
-    grid = DensityGrid(Bounds.from_json(data["bounds"].tolist()), res,
-                       np.asarray(data["raw"], np.float32).reshape((res,) * 3))
-    cfg = merge(PRESETS["default"], load_toml(args.run / "config.toml"), str(args.run))
+    ds, grid, cfg = load_run(args.run)
+    res = grid.res
     frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views)
     heldout = [int(i) for i in np.flatnonzero(frames.heldout)]
     model = ShadowModel(ds.lights, ds.receivers, grid.bounds, shadow_config(cfg))

@@ -36,8 +36,11 @@ def carved_away(ds, image_size: int, res: int, factor=None, monkeypatch=None):
 def test_pixel_factor_keeps_evidence_pixels_a_voxel_wide(sharp):
     frames = load_frames(sharp, 128, 10)
     bounds = clip_to_receivers(sharp.bounds, sharp, frames)
-    assert carving.pixel_factor(frames, bounds, 8) > carving.pixel_factor(frames, bounds, 32) >= 1
-    assert carving.pixel_factor(load_frames(sharp, 16, 10), bounds, 32) == 1
+    def factor(frames, res):
+        return carving.pixel_factor(frames, bounds, DensityGrid(bounds, res).voxel_size)
+
+    assert factor(frames, 8) > factor(frames, 32) >= 1
+    assert factor(load_frames(sharp, 16, 10), 32) == 1
 
 
 @pytest.mark.parametrize("res", [16, 24])

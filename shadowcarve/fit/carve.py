@@ -120,7 +120,7 @@ def hull_met(occ, origin, direction, t_stop, bounds: Bounds, res: int):
                         DensityGrid(bounds, res).voxel_size / 2)
 
 
-def pixel_factor(frames: FrameSet, bounds: Bounds, res: int) -> int:
+def pixel_factor(frames: FrameSet, bounds: Bounds, voxel_size: float) -> int:
     """How many times wider than the working pixels carving's evidence pixels must be.
 
     A pixel whose 3 x 3 neighbourhood is uniform is trusted only as far as the
@@ -136,10 +136,9 @@ def pixel_factor(frames: FrameSet, bounds: Bounds, res: int) -> int:
     distance = float(np.linalg.norm(centres - nearest, axis=1).min())
     intr = frames.intrinsics
     footprint = distance / max(intr.fl_x, intr.fl_y)
-    voxel = DensityGrid(bounds, res).voxel_size
     if footprint <= 0:  # a camera inside the bounds: no footprint bound, keep the pixels
         return 1
-    return max(1, int(np.ceil(voxel / footprint - 1e-6)))
+    return max(1, int(np.ceil(voxel_size / footprint - 1e-6)))
 
 
 def certain_pixels(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -213,7 +212,7 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
     import mitsuba as mi
 
     grid = DensityGrid(bounds, res)
-    frames = frames.coarsened(pixel_factor(frames, bounds, res))
+    frames = frames.coarsened(pixel_factor(frames, bounds, grid.voxel_size))
     coverage = mi.Float(frames.masks.ravel())
     inside = dr.full(mi.Bool, True, res**3)
     n_cameras = len(np.unique(frames.frame_camera[frames.train]))

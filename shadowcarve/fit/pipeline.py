@@ -27,12 +27,12 @@ from ..model.shadow import ShadowConfig, ShadowModel
 from ..scene.meshes import write_mesh_atomic
 from . import report
 from .carve import OPAQUE_PER_VOXEL, carve
-from .config import FitConfig, save_toml, shadow_config
+from .config import PRESETS, FitConfig, load_toml, merge, save_toml, shadow_config
 from .evaluate import heldout_metrics, predict_frame
 from .frames import FrameSet, load_frames
 from .level import LevelChoice, choose_level
-from .mesh_masks import mask_iou
 from .mesh import density_level, extract
+from .mesh_masks import mask_iou
 from .metrics import GroundTruth, geometry
 from .region import hull_bounds, start_region
 from .trainer import Trainer
@@ -269,6 +269,20 @@ def final_numbers(evaluator: Evaluator, trainer: Trainer, grid: DensityGrid,
         return {k: v for k, v in last.items()
                 if k not in ("stage", "step", "time", "surface_optical_depth")}
     return evaluator.numbers(grid, mesh)
+
+
+def load_run(run: Path, check_files: bool = True) -> tuple[Dataset, DensityGrid, FitConfig]:
+    """A finished run's dataset, fitted grid and configuration, read back from what
+    :func:`finish_outputs` and ``config.toml`` left in ``run`` (for studies of a fit)."""
+    run = Path(run)
+    ds = load_dataset(json.loads((run / "metrics.json").read_text())["dataset"],
+                      check_files=check_files)
+    with np.load(run / "density.npz") as data:
+        res = int(data["resolution"])
+        grid = DensityGrid(Bounds.from_json(data["bounds"].tolist()), res,
+                           np.asarray(data["raw"], np.float32).reshape((res,) * 3))
+    cfg = merge(PRESETS["default"], load_toml(run / "config.toml"), str(run))
+    return ds, grid, cfg
 
 
 def finish_outputs(ctx: RunContext, evaluator: Evaluator, grid, mesh, carve_grid, carve_mesh,
