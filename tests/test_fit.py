@@ -208,3 +208,28 @@ def test_mesh_level_follows_the_configured_rule(tiny, tmp_path):
         merge(shrunk("quick"), {"mesh": {"rule": "lowest"}}, "test")
     with pytest.raises(ShadowcarveError):
         merge(shrunk("quick"), {"mesh": {"surface_optical_depth": 0.0}}, "test")
+
+
+def test_batched_prediction_and_targets_match_one_at_a_time(tmp_path):
+    """Evaluation predicts the frames of a light together and smooths every stage's
+    targets in one pass; both must give exactly what one frame / one width at a time gives."""
+    from shadowcarve.data.dataset import load_dataset
+    from shadowcarve.fit.evaluate import predict_frames
+    from shadowcarve.fit.frames import load_frames
+    from shadowcarve.model.grid import DensityGrid
+    from shadowcarve.model.shadow import ShadowModel
+
+    root = sphere_dataset(tmp_path, views=6, size=24, lights=RING)
+    ds = load_dataset(root)
+    grid = DensityGrid(ds.bounds, 8, np.random.default_rng(0).normal(size=(8,) * 3))
+    model = ShadowModel(ds.lights, ds.receivers, ds.bounds)
+    frames = list(range(0, len(ds.frames), 3))
+    assert len({ds.frames[i].light_index for i in frames}) > 1
+    together = predict_frames(model, grid, ds, frames)
+    for i, pred in zip(frames, together):
+        np.testing.assert_array_equal(pred, predict_frames(model, grid, ds, [i])[0])
+    fs = load_frames(ds, 12, 0)
+    many = fs.targets_for([2.0, 0.0, 1.0])
+    for sigma in (2.0, 0.0, 1.0):
+        np.testing.assert_array_equal(many[sigma], fs.targets(sigma))
+

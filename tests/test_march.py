@@ -65,6 +65,26 @@ def test_forward_matches_reference(res):
 
 
 @pytest.mark.parametrize("with_vis", [False, True])
+def test_forward_only_march_equals_the_differentiable_one(with_vis):
+    """Without gradients the march skips the adjoint's stores; the outputs must not change."""
+    import mitsuba as mi
+
+    res = 4
+    rng = np.random.default_rng(5)
+    seg, _ = random_segments(64, seed=6)
+    sigma = mi.Float((rng.random(res**3) * 5).astype(np.float32))
+    vis = mi.Float(rng.random(res**3).astype(np.float32)) if with_vis else None
+    with dr.suspend_grad():
+        plain = march(sigma, seg, res, vis)
+    attached = mi.Float(sigma)
+    dr.enable_grad(attached)
+    differentiable = march(attached, seg, res, vis)
+    assert dr.grad_enabled(differentiable[0])  # it did take the adjoint's path
+    for a, b in zip(plain, differentiable):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(dr.detach(b)))
+
+
+@pytest.mark.parametrize("with_vis", [False, True])
 def test_gradients_match_finite_differences(with_vis):
     import mitsuba as mi
 

@@ -72,11 +72,11 @@ def _light_paths(carved, origin, light: Light, bounds: Bounds, res: int, step: f
 
     def body(k, t):
         idx = _voxel((dr.fma(direction, t, origin) - lo) / ext, res)
-        dr.scatter(carved, 1.0, idx, active & (k < n))
+        dr.scatter(carved, 1.0, idx)
         return k + 1, t + step
 
-    max_n = int(dr.max(dr.select(active, n, 0))[0]) if dr.width(n) else 0
-    dr.while_loop((mi.UInt32(0), t_in + 0.5 * step), lambda k, t: k < max_n, body)
+    # Each lane stops at its own end (inactive lanes at once): no wasted steps.
+    dr.while_loop((mi.UInt32(0), t_in + 0.5 * step), lambda k, t: active & (k < n), body)
 
 
 def _camera_pass(occ, free, carved, origin, direction, dark, t_stop, bounds, res, step):
@@ -92,20 +92,21 @@ def _camera_pass(occ, free, carved, origin, direction, dark, t_stop, bounds, res
     t_out = dr.minimum(t_out, t_stop)
     lo, ext = point3(bounds.lo), vector3(np.asarray(bounds.hi) - np.asarray(bounds.lo))
     n = mi.UInt32(dr.ceil(dr.maximum(t_out - t_in, 0.0) / step))
-    max_n = int(dr.max(n)[0]) if dr.width(n) else 0
 
     def body(k, t, met, carving):
-        inside = k < n
         idx = _voxel((dr.fma(direction, t, origin) - lo) / ext, res)
-        occupied = inside & (dr.gather(mi.Float, occ, idx, inside) > 0.5)
-        lit_ok = dr.gather(mi.Float, free, idx, inside) > 0.5
+        occupied = dr.gather(mi.Float, occ, idx) > 0.5
+        lit_ok = dr.gather(mi.Float, free, idx) > 0.5
         carve = carving & occupied & lit_ok
         dr.scatter(carved, 1.0, idx, carve)
         carving &= ~(occupied & ~lit_ok)
         return k + 1, t + step, met | occupied, carving
 
+    # A lane is done at its segment's end, or once it has met the hull and stopped
+    # carving: nothing after that can change its outputs, so it leaves the loop.
     state = (mi.UInt32(0), t_in + 0.5 * step, dr.zeros(mi.Bool, dr.width(origin)), mi.Bool(dark))
-    _, _, met, _ = dr.while_loop(state, lambda k, *_: k < max_n, body)
+    _, _, met, _ = dr.while_loop(state, lambda k, t, met, carving: (k < n) & (carving | ~met),
+                                 body)
     return met
 
 
@@ -227,29 +228,33 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
     lit_px, dark_px = certain_pixels(frames.masks)
     npx = frames.n_pixels
     f32 = np.float32
-    maps = {l: DeepShadowMap(lights[l], bounds, 2 * res, step, receivers)
-            for l in np.unique(frames.frame_light)}
+    maps, rays = {}, {}
+    for l in np.unique(frames.frame_light):
+        sel = np.flatnonzero(frames.train & (frames.frame_light == l))
+        if len(sel) == 0:
+            continue
+        maps[l] = DeepShadowMap(lights[l], bounds, 2 * res, step, receivers)
+        # The light's training pixels, made once: every round marches the same rays.
+        pix = (frames.frame_camera[sel, None] * npx + np.arange(npx)).ravel()
+        o = mi.Point3f(*origins[pix].T.astype(f32))
+        d = mi.Vector3f(*directions[pix].T.astype(f32))
+        t_recv, _ = receiver_hit(o, d, receivers)
+        floor_points = dr.fma(d, dr.select(dr.isfinite(t_recv), t_recv, 0.0), o)
+        lit_floor = mi.Bool(lit_px[sel].ravel()) & dr.isfinite(t_recv)
+        rays[l] = (o, d, t_recv, mi.Bool(dark_px[sel].ravel()), floor_points, lit_floor)
+        dr.eval(rays[l])
+    nodes = grid.node_positions()
     for _ in range(iterations):
         before = float(dr.sum(occ)[0])
         carved = dr.zeros(mi.Float, res**3)
         sigma = occ * (OPAQUE_PER_VOXEL / grid.voxel_size)
         for light_index, smap in maps.items():
             smap.build(sigma, res)
-            free = dr.select(smap.visibility(grid.node_positions(), 1.5 * grid.voxel_size) > 0.5,
-                             1.0, 0.0)
-            sel = np.flatnonzero(frames.train & (frames.frame_light == light_index))
-            if len(sel) == 0:
-                continue
-            pix = (frames.frame_camera[sel, None] * npx + np.arange(npx)).ravel()
-            o = mi.Point3f(*origins[pix].T.astype(f32))
-            d = mi.Vector3f(*directions[pix].T.astype(f32))
-            t_recv, _ = receiver_hit(o, d, receivers)
-            dark = mi.Bool(dark_px[sel].ravel())
+            free = dr.select(smap.visibility(nodes, 1.5 * grid.voxel_size) > 0.5, 1.0, 0.0)
+            o, d, t_recv, dark, floor_points, lit_floor = rays[light_index]
             met = _camera_pass(occ, free, carved, o, d, dark, t_recv, bounds, res, step)
-            seen_lit_floor = mi.Bool(lit_px[sel].ravel()) & dr.isfinite(t_recv) & ~met
-            floor_points = dr.fma(d, dr.select(dr.isfinite(t_recv), t_recv, 0.0), o)
             _light_paths(carved, floor_points, lights[light_index], bounds, res, step,
-                         seen_lit_floor)
+                         lit_floor & ~met)
         occ = dr.select(carved > 0, 0.0, occ)
         dr.eval(occ)
         after = float(dr.sum(occ)[0])

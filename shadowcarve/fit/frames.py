@@ -73,13 +73,24 @@ class FrameSet:
         binary mask and box-filtered to the working resolution; ``sigma_px = 0``
         gives the plain coverage. Returns float32 (F, h, w).
         """
-        if sigma_px <= 0:
-            return self.masks
+        return self.targets_for([sigma_px])[sigma_px]
+
+    def targets_for(self, sigmas_px) -> dict:
+        """:meth:`targets` for several widths at once, ``{sigma_px: (F, h, w)}``: each
+        frame's distance transform (the expensive part) is computed once for all."""
+        sigmas = sorted({float(s) for s in sigmas_px})
+        out = {s: self.masks for s in sigmas if s <= 0}
+        smooth_sigmas = [s for s in sigmas if s > 0]
+        if not smooth_sigmas:
+            return out
         scale = self.full_size[0] / self.intrinsics.w
-        out = np.empty_like(self.masks)
+        for s in smooth_sigmas:
+            out[s] = np.empty_like(self.masks)
         for i, mask in enumerate(self.full_masks):
-            smooth = 0.5 + 0.5 * np.tanh(signed_distance(mask) / (sigma_px * scale))
-            out[i] = downsample(smooth, self.masks.shape[1:])
+            distance = signed_distance(mask)
+            for s in smooth_sigmas:
+                smooth = 0.5 + 0.5 * np.tanh(distance / (s * scale))
+                out[s][i] = downsample(smooth, self.masks.shape[1:])
         return out
 
 

@@ -95,6 +95,8 @@ class Trainer:
         self.grid: DensityGrid | None = None
         self.adam: Adam | None = None
         self.stages_done = 0
+        # Smoothed target masks by sigma_px, made for all stages at once (targets_for).
+        self._targets: dict = {}
         self._start = time.perf_counter()
 
     # -- set-up -----------------------------------------------------------------------
@@ -188,7 +190,9 @@ class Trainer:
         rng = np.random.default_rng([self.cfg.seed, k])
         model = ShadowModel(self.lights, self.receivers, self.bounds,
                             shadow_config(self.cfg, stage.samples_per_voxel))
-        targets = mi.Float(self.frames.targets(stage.sigma_px).ravel())
+        if stage.sigma_px not in self._targets:  # this stage's and all later ones' at once
+            self._targets = self.frames.targets_for(s.sigma_px for s in self.cfg.stages[k:])
+        targets = mi.Float(self._targets[stage.sigma_px].ravel())
         allowed = self.allowed(stage.resolution)
         allowed = None if allowed is None else mi.Float(allowed.ravel())
         if allowed is not None:  # space proved empty stays empty

@@ -31,7 +31,14 @@ from dataclasses import dataclass
 
 import drjit as dr
 
-from .cells import cells_per_axis, corner_weights, interpolate, locate, pack, unpack_gradient
+from .cells import (
+    cells_per_axis,
+    corner_weights,
+    interpolate,
+    locate,
+    pack,
+    unpack_gradient,
+)
 
 #: Samples per loop iteration (and per packet store).
 BLOCK = 8
@@ -78,6 +85,57 @@ def _read(packed, cell, frac, res: int, channels: int):
     return [interpolate([v[c * channels + ch] for c in range(8)], frac) for ch in range(channels)]
 
 
+def primal(sigma, vis, seg: Segments, res: int, blocks: int, keep: bool):
+    """The forward march: ``(stores, (T_end, depth, visible))``.
+
+    With ``keep`` it also writes, per sample, what the adjoint needs (``a_k``, and with
+    ``vis`` ``b_k`` and ``w_k``); without, ``stores`` is None and nothing but the three
+    outputs is written (evaluation: no memory traffic for an adjoint that never runs).
+    """
+    import mitsuba as mi
+
+    channels = 1 if vis is None else 2
+    n_rays = seg.width()
+    if blocks == 0:  # no ray has a sample: nothing to trace (and no empty stores)
+        return None, (dr.full(mi.Float, 1.0, n_rays), dr.zeros(mi.Float, n_rays),
+                      dr.zeros(mi.Float, n_rays))
+    packed = pack([sigma] if vis is None else [sigma, vis], res)
+    lane = dr.arange(mi.UInt32, n_rays)
+    n_stores = (1 + 2 * (channels - 1)) if keep else 0
+    stores = [dr.empty(mi.Float, n_rays * blocks * BLOCK) for _ in range(n_stores)]
+
+    def body(k, t, trans, depth, visible):
+        a_vals, b_vals, w_vals = [], [], []
+        for u in range(BLOCK):
+            dt = _sample(seg, k * BLOCK + u, t)
+            cell, frac = locate(dr.fma(seg.direction, t, seg.origin), res)
+            values = _read(packed, cell, frac, res, channels)
+            decay = dr.exp2(values[0] * (dt * -1.4426950408889634))
+            weight = trans * (1.0 - decay)
+            trans = trans * decay
+            depth = dr.fma(weight, t, depth)
+            if channels == 2:
+                visible = dr.fma(weight, values[1], visible)
+            if keep:
+                a_vals.append(dr.fma(trans, t, depth))
+                if channels == 2:
+                    b_vals.append(dr.fma(trans, values[1], visible))
+                    w_vals.append(weight)
+            t = t + seg.step
+        for store, vals in zip(stores, (a_vals, b_vals, w_vals)):
+            dr.scatter(store, mi.ArrayXf(vals), lane * blocks + k)
+        return k + 1, t, trans, depth, visible
+
+    t0 = dr.fma(seg.jitter, seg.step, seg.t_start)
+    state = (mi.UInt32(0), t0, dr.full(mi.Float, 1.0, n_rays), dr.zeros(mi.Float, n_rays),
+             dr.zeros(mi.Float, n_rays))
+    _, _, trans, depth, visible = dr.while_loop(state, lambda k, *_: k < blocks, body,
+                                                labels=("k", "t", "T", "D", "S"),
+                                                label="shadowcarve.march.primal")
+    dr.eval(trans, depth, visible, stores)
+    return (stores if keep else None), (trans, depth, visible)
+
+
 class CameraMarch(dr.CustomOp):
     """``(T_end, depth, visible) = march(sigma, vis)`` with an exact reverse-mode adjoint.
 
@@ -85,48 +143,10 @@ class CameraMarch(dr.CustomOp):
     """
 
     def eval(self, sigma, vis, seg: Segments, res: int, blocks: int):
-        import mitsuba as mi
-
         self.seg, self.res, self.blocks = seg, res, blocks
         self.channels = 1 if vis is None else 2
-        n_rays = seg.width()
-        if blocks == 0:  # no ray has a sample: nothing to trace (and no empty stores)
-            self.stores = None
-            return dr.full(mi.Float, 1.0, n_rays), dr.zeros(mi.Float, n_rays), \
-                dr.zeros(mi.Float, n_rays)
-        packed = pack([sigma] if vis is None else [sigma, vis], res)
-        lane = dr.arange(mi.UInt32, n_rays)
-        stores = [dr.empty(mi.Float, n_rays * blocks * BLOCK) for _ in range(1 + 2 * (self.channels - 1))]
-
-        def body(k, t, trans, depth, visible):
-            a_vals, b_vals, w_vals = [], [], []
-            for u in range(BLOCK):
-                dt = _sample(seg, k * BLOCK + u, t)
-                cell, frac = locate(dr.fma(seg.direction, t, seg.origin), res)
-                values = _read(packed, cell, frac, res, self.channels)
-                decay = dr.exp2(values[0] * (dt * -1.4426950408889634))
-                weight = trans * (1.0 - decay)
-                trans = trans * decay
-                depth = dr.fma(weight, t, depth)
-                a_vals.append(dr.fma(trans, t, depth))
-                if self.channels == 2:
-                    visible = dr.fma(weight, values[1], visible)
-                    b_vals.append(dr.fma(trans, values[1], visible))
-                    w_vals.append(weight)
-                t = t + seg.step
-            for store, vals in zip(stores, (a_vals, b_vals, w_vals)):
-                dr.scatter(store, mi.ArrayXf(vals), lane * blocks + k)
-            return k + 1, t, trans, depth, visible
-
-        t0 = dr.fma(seg.jitter, seg.step, seg.t_start)
-        state = (mi.UInt32(0), t0, dr.full(mi.Float, 1.0, n_rays), dr.zeros(mi.Float, n_rays),
-                 dr.zeros(mi.Float, n_rays))
-        _, _, trans, depth, visible = dr.while_loop(state, lambda k, *_: k < blocks, body,
-                                                    labels=("k", "t", "T", "D", "S"),
-                                                    label="shadowcarve.march.primal")
-        dr.eval(trans, depth, visible, stores)
-        self.stores, self.outputs = stores, (trans, depth, visible)
-        return trans, depth, visible
+        self.stores, self.outputs = primal(sigma, vis, seg, res, blocks, keep=True)
+        return self.outputs
 
     def backward(self):
         import mitsuba as mi
@@ -197,4 +217,6 @@ def march(sigma, seg: Segments, res: int, vis=None, max_count: int | None = None
     if max_count is None:
         max_count = int(dr.max(seg.count)[0]) if seg.width() else 0
     blocks = (max(int(max_count), 0) + BLOCK - 1) // BLOCK
+    if not (dr.grad_enabled(sigma) or (vis is not None and dr.grad_enabled(vis))):
+        return primal(sigma, vis, seg, res, blocks, keep=False)[1]
     return dr.custom(CameraMarch, sigma, vis, seg, res, blocks)
