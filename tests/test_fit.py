@@ -233,3 +233,17 @@ def test_batched_prediction_and_targets_match_one_at_a_time(tmp_path):
     for sigma in (2.0, 0.0, 1.0):
         np.testing.assert_array_equal(many[sigma], fs.targets(sigma))
 
+
+
+def test_surface_area_term_enters_the_loss(tiny, tmp_path):
+    """``reg.area`` is part of the optimised loss (opt-in; off in every preset)."""
+    assert all(p.reg.area == 0 for p in PRESETS.values())
+    extra = []
+    for area in (0.0, 0.05):
+        cfg = merge(shrunk("quick"), {"reg": {"area": area}}, "test")
+        run_fit(tiny, tmp_path / f"a{area}", cfg)
+        steps = [json.loads(line) for line in (tmp_path / f"a{area}" / "metrics.jsonl")
+                 .read_text().splitlines()]
+        first = next(s for s in steps if s["kind"] == "step")
+        extra.append(first["loss"] - first["mask_loss"])
+    assert extra[1] > extra[0] + 1e-4

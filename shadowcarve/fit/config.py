@@ -84,6 +84,12 @@ class RegConfig:
     0.05, bunny_lights8 fell from 0.86 to 0.66; docs/fit.md, regularisers)."""
     sparsity: float = 0.0
     """Prefers empty space: ``mean(alpha)`` (cavities are filled at mesh extraction)."""
+    area: float = 0.0
+    """Prefers less surface: the opacity field's total variation, in box faces
+    (``regularizers.surface_area``). At 1e-3: volumetric IoU up on 8 of the 10 bundled
+    scenes (bunny 0.707 -> 0.742), down on the torus (0.697 -> 0.640, its tube thins)
+    and the sun bunny; Chamfer worse on 5. Off by default: it also makes runs with the same
+    seed differ (docs/results.md, the surface-area prior)."""
     hull: bool = True
     """Keep space that carving proved empty empty (the fit only acts inside the hull)."""
     silhouette: float = 3.0

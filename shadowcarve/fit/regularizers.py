@@ -6,6 +6,11 @@
   observation needs (the region under an object that no light reaches and
   every camera sees against the object's own shadow) empties; enclosed
   cavities that it hollows out are filled again when the mesh is extracted.
+- ``area``: the surface area of the opacity field, ``res * mean |grad alpha|`` with the
+  gradient as differences between neighbouring nodes summed over the three axes (an
+  anisotropic total variation, in units of one face of the box). Among the shapes
+  that cast the same shadows it prefers the one with the least surface: material
+  added toward the light, or a hollow behind a shell, adds surface.
 - ``binary``: ``mean(alpha (1 - alpha))`` with ``alpha = 1 - exp(-sigma h)`` the
   opacity of one voxel: zero for empty or opaque voxels, largest for
   half-transparent ones, so it pushes the field toward a solid/empty partition
@@ -41,3 +46,29 @@ def binary(sigma, voxel_size: float):
 def sparsity(sigma, voxel_size: float):
     """``mean(alpha)`` of the voxels' opacities."""
     return dr.mean(1.0 - dr.exp(-sigma * voxel_size))
+
+
+def surface_area(sigma, res: int, voxel_size: float, eps: float = 1e-3):
+    """``res * sum over axes of mean (sqrt(d^2 + eps^2) - eps)``, ``d`` the difference of
+    neighbouring opacities: the surface area in box faces as ``eps`` goes to 0.
+
+    Near-L1 on purpose: at ``eps = 0.2`` the bunny's gain from the term was gone (IoU
+    0.706 against 0.742). The price is reproducibility: where neighbours are nearly
+    equal (inside the object) the gradient's sign follows rounding noise, Adam turns
+    those tiny gradients into full steps, and two runs with the same seed end up to
+    0.17 apart in raw values (5e-4 without the term), with the same masks and meshes.
+    """
+    import mitsuba as mi
+
+    if res < 2:
+        return mi.Float(0.0)
+    alpha = 1.0 - dr.exp(-sigma * voxel_size)
+    idx = dr.arange(mi.UInt32, res**3)
+    x, y, z = idx % res, (idx // res) % res, idx // (res * res)
+    total = mi.Float(0.0)
+    for coord, stride in ((x, 1), (y, res), (z, res * res)):
+        nxt = dr.select(coord + 1 < res, idx + stride, idx)
+        diff = dr.gather(mi.Float, alpha, nxt) - alpha
+        total += dr.mean(dr.sqrt(dr.square(diff) + eps * eps) - eps)
+    return total * res
+

@@ -151,17 +151,20 @@ class Trainer:
         view = grid.marched(self.cfg.model.supersample)
         pred = model.predict(view, view.sigma(), light, origin, direction, jitter)
         mask_loss = dr.mean(dr.square(pred.shadow - target))
+        # Not `loss += ...`: that would change mask_loss too (the same Dr.Jit array).
         loss = mask_loss
         reg = self.cfg.reg
         if reg.tv > 0:
-            loss += reg.tv * regularizers.total_variation(grid.raw, grid.res)
+            loss = loss + reg.tv * regularizers.total_variation(grid.raw, grid.res)
         if reg.binary > 0:
-            loss += reg.binary * regularizers.binary(sigma, grid.voxel_size)
+            loss = loss + reg.binary * regularizers.binary(sigma, grid.voxel_size)
         if reg.sparsity > 0:
-            loss += reg.sparsity * regularizers.sparsity(sigma, grid.voxel_size)
+            loss = loss + reg.sparsity * regularizers.sparsity(sigma, grid.voxel_size)
+        if reg.area > 0:
+            loss = loss + reg.area * regularizers.surface_area(sigma, grid.res, grid.voxel_size)
         if self.objects is not None:
             seen = dr.gather(mi.Float, self.objects, tgt_idx)
-            loss += reg.silhouette * dr.mean(seen * dr.square(1.0 - pred.opacity))
+            loss = loss + reg.silhouette * dr.mean(seen * dr.square(1.0 - pred.opacity))
         dr.backward(loss)
         grad = dr.grad(grid.raw)
         if allowed is not None:

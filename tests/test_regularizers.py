@@ -1,0 +1,51 @@
+"""Regularisers against known answers, and their gradients against finite differences."""
+
+import drjit as dr
+import numpy as np
+import pytest
+
+from shadowcarve.fit import regularizers
+
+from .gradcheck import check_gradient
+
+
+def ball(res: int, radius: float) -> np.ndarray:
+    """An opaque ball ([z, y, x] nodes at cell centres of the unit cube), extinction per voxel."""
+    c = (np.arange(res) + 0.5) / res - 0.5
+    z, y, x = np.meshgrid(c, c, c, indexing="ij")
+    inside = x**2 + y**2 + z**2 < radius**2
+    return np.where(inside, 50.0 * res, 0.0)  # optical depth 50 per voxel: alpha = 1
+
+
+@pytest.mark.parametrize("res", [48, 96])
+def test_surface_area_of_a_ball(res):
+    """Differences summed over the axes measure each axis' projected area twice:
+    a sphere gives 3 * 2 pi r^2 = 6 pi r^2 (the anisotropic total variation). With the
+    smoothing eps = 0.2 a unit step counts sqrt(1 + eps^2) - eps instead of 1."""
+    import mitsuba as mi
+
+    r = 0.3
+    area = regularizers.surface_area(mi.Float(ball(res, r).ravel().astype(np.float32)), res,
+                                     1.0 / res, eps=1e-3)
+    assert float(area[0]) == pytest.approx(6 * np.pi * r**2, rel=0.03)
+    smooth = regularizers.surface_area(mi.Float(ball(res, r).ravel().astype(np.float32)), res,
+                                       1.0 / res, eps=0.2)
+    assert float(smooth[0]) == pytest.approx(float(area[0]) * (np.sqrt(1.04) - 0.2), rel=0.01)
+
+
+def test_surface_area_of_empty_and_full_space_is_zero():
+    import mitsuba as mi
+
+    for value in (0.0, 1e6):
+        area = regularizers.surface_area(dr.full(mi.Float, value, 8**3), 8, 0.125)
+        assert float(area[0]) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_surface_area_gradient():
+    res = 4
+    sigma0 = np.random.default_rng(3).random(res**3) * 3
+
+    def loss(sigma):
+        return regularizers.surface_area(sigma, res, 0.25)
+
+    assert np.abs(check_gradient(loss, sigma0)).max() > 1e-3
