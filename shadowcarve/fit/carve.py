@@ -203,6 +203,26 @@ def shadow_volume(frames: FrameSet, light_index: int, light: Light, receivers: l
     return (seen == 0) | (dark > dark_fraction * seen)
 
 
+def _evidence_rays(frames: FrameSet, sel: np.ndarray, receivers, lit_px, dark_px) -> tuple:
+    """The camera rays of frames ``sel`` with what carving needs of them, made once.
+
+    Returns ``(origin, direction, t_receiver, dark, floor_point, lit_floor)`` as JIT
+    arrays: every round marches the same rays, so they are not rebuilt per round.
+    """
+    import mitsuba as mi
+
+    origins, directions = frames.rays()
+    pix = (frames.frame_camera[sel, None] * frames.n_pixels + np.arange(frames.n_pixels)).ravel()
+    o = mi.Point3f(*origins[pix].T.astype(np.float32))
+    d = mi.Vector3f(*directions[pix].T.astype(np.float32))
+    t_recv, _ = receiver_hit(o, d, receivers)
+    floor_points = dr.fma(d, dr.select(dr.isfinite(t_recv), t_recv, 0.0), o)
+    lit_floor = mi.Bool(lit_px[sel].ravel()) & dr.isfinite(t_recv)
+    rays = (o, d, t_recv, mi.Bool(dark_px[sel].ravel()), floor_points, lit_floor)
+    dr.eval(rays)
+    return rays
+
+
 def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], bounds: Bounds,
           res: int, iterations: int, progress=None, dark_fraction: float = 0.0) -> np.ndarray:
     """The carved hull: occupancy of ``res^3`` voxels over ``bounds``, bool [z, y, x].
@@ -224,25 +244,14 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
                                 grid.node_positions(), coverage, dark_fraction)
     occ = dr.select(inside, 1.0, 0.0)
     step = grid.voxel_size / 2
-    origins, directions = frames.rays()
     lit_px, dark_px = certain_pixels(frames.masks)
-    npx = frames.n_pixels
-    f32 = np.float32
     maps, rays = {}, {}
     for l in np.unique(frames.frame_light):
         sel = np.flatnonzero(frames.train & (frames.frame_light == l))
         if len(sel) == 0:
             continue
         maps[l] = DeepShadowMap(lights[l], bounds, 2 * res, step, receivers)
-        # The light's training pixels, made once: every round marches the same rays.
-        pix = (frames.frame_camera[sel, None] * npx + np.arange(npx)).ravel()
-        o = mi.Point3f(*origins[pix].T.astype(f32))
-        d = mi.Vector3f(*directions[pix].T.astype(f32))
-        t_recv, _ = receiver_hit(o, d, receivers)
-        floor_points = dr.fma(d, dr.select(dr.isfinite(t_recv), t_recv, 0.0), o)
-        lit_floor = mi.Bool(lit_px[sel].ravel()) & dr.isfinite(t_recv)
-        rays[l] = (o, d, t_recv, mi.Bool(dark_px[sel].ravel()), floor_points, lit_floor)
-        dr.eval(rays[l])
+        rays[l] = _evidence_rays(frames, sel, receivers, lit_px, dark_px)
     nodes = grid.node_positions()
     for _ in range(iterations):
         before = float(dr.sum(occ)[0])
