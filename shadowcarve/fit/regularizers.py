@@ -22,18 +22,26 @@ from __future__ import annotations
 import drjit as dr
 
 
+def _neighbour_differences(values, res: int) -> list:
+    """``values(next node) - values`` along x, y and z for a res^3 [z, y, x] grid (0 at
+    the last node of each axis); empty for ``res < 2``."""
+    import mitsuba as mi
+
+    if res < 2:
+        return []
+    idx = dr.arange(mi.UInt32, res**3)
+    x, y, z = idx % res, (idx // res) % res, idx // (res * res)
+    return [dr.gather(mi.Float, values, dr.select(coord + 1 < res, idx + stride, idx)) - values
+            for coord, stride in ((x, 1), (y, res), (z, res * res))]
+
+
 def total_variation(raw, res: int):
     """Mean squared difference of ``raw`` (size res^3, [z, y, x]) between neighbours."""
     import mitsuba as mi
 
-    if res < 2:
-        return mi.Float(0.0)
-    idx = dr.arange(mi.UInt32, res**3)
-    x, y, z = idx % res, (idx // res) % res, idx // (res * res)
     total = mi.Float(0.0)
-    for coord, stride in ((x, 1), (y, res), (z, res * res)):
-        nxt = dr.select(coord + 1 < res, idx + stride, idx)
-        total += dr.mean(dr.square(dr.gather(mi.Float, raw, nxt) - raw))
+    for diff in _neighbour_differences(raw, res):
+        total += dr.mean(dr.square(diff))
     return total / 3.0
 
 
@@ -60,15 +68,8 @@ def surface_area(sigma, res: int, voxel_size: float, eps: float = 1e-3):
     """
     import mitsuba as mi
 
-    if res < 2:
-        return mi.Float(0.0)
     alpha = 1.0 - dr.exp(-sigma * voxel_size)
-    idx = dr.arange(mi.UInt32, res**3)
-    x, y, z = idx % res, (idx // res) % res, idx // (res * res)
     total = mi.Float(0.0)
-    for coord, stride in ((x, 1), (y, res), (z, res * res)):
-        nxt = dr.select(coord + 1 < res, idx + stride, idx)
-        diff = dr.gather(mi.Float, alpha, nxt) - alpha
+    for diff in _neighbour_differences(alpha, res):
         total += dr.mean(dr.sqrt(dr.square(diff) + eps * eps) - eps)
     return total * res
-
