@@ -3,6 +3,7 @@
 
     python scripts/run_results.py                       # default preset, all scenes
     python scripts/run_results.py --preset quick --scenes bunny cuboid
+    python scripts/run_results.py --config my.toml --out runs/results-my
 
 Each scene runs as ``shadowcarve fit scenes/NAME.xml --out runs/results-PRESET/NAME``
 in its own process (so wall time and peak memory are its own); the table is
@@ -28,14 +29,18 @@ def main() -> int:
     parser.add_argument("--preset", default="default")
     parser.add_argument("--scenes", nargs="+", default=SCENES)
     parser.add_argument("--out", default=None, help="folder of the runs (default runs/results-PRESET)")
+    parser.add_argument("--config", default=None, help="a TOML file passed to every fit (--config)")
     args = parser.parse_args()
     out = Path(args.out or f"runs/results-{args.preset}")
     summary = {}
     for name in args.scenes:
         run = out / name
         start = time.perf_counter()
-        done = subprocess.run([sys.executable, "-m", "shadowcarve", "fit", f"scenes/{name}.xml",
-                               "--preset", args.preset, "--out", str(run)],
+        command = [sys.executable, "-m", "shadowcarve", "fit", f"scenes/{name}.xml",
+                   "--preset", args.preset, "--out", str(run)]
+        if args.config:
+            command += ["--config", args.config]
+        done = subprocess.run(command,
                               capture_output=True, text=True, check=False)
         if done.returncode != 0:
             print(f"{name}: failed: {done.stderr.strip().splitlines()[-1:]}", file=sys.stderr)

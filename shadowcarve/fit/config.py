@@ -22,7 +22,10 @@ class DataConfig:
     """Which pixels the fit sees."""
 
     image_size: int = 64
-    """Working image width in pixels (masks are box-filtered down to it; height keeps the aspect)."""
+    """Working image width in pixels (masks are box-filtered down to it; height keeps the
+    aspect). Finer images raised every number with several lights (96 px: the 8-light
+    bunny 0.877 -> 0.895 IoU) but lowered volumetric IoU on 5 of 8 one-light scenes
+    (docs/accuracy_vs_time.md, section 7)."""
     holdout_every: int = 10
     """Every n-th camera (all its frames) is held out for evaluation; 0 holds out none."""
     views: int = 0
