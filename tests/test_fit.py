@@ -94,8 +94,15 @@ def test_sphere_is_recovered(tmp_path):
     assert metrics["fit"]["mask_iou"] > 0.8
 
 
-def test_resume_gives_the_same_result(tiny, tmp_path):
+@pytest.mark.parametrize("area_step", [0.0, None])
+def test_resume_gives_the_same_result(tiny, tmp_path, area_step):
+    """Without the surface-area step, resumed and uninterrupted runs agree node by node.
+    With it (the default, ``None``), same-seed runs are not bitwise stable: measured on
+    this scene, they end in one of two states 0.013 apart in raw value at 28 of the
+    110 592 nodes (docs/fit.md, regularisers), so only the result is compared there."""
     cfg = shrunk("default")
+    if area_step is not None:
+        cfg = merge(cfg, {"reg": {"area_step": area_step}}, "test")
     whole = run_fit(tiny, tmp_path / "whole", cfg)
     # Interrupt after the first stage: keep only what the first stage left.
     partial = merge(cfg, {"stages": [cfg.stages[0].__dict__]}, "test")
@@ -104,7 +111,10 @@ def test_resume_gives_the_same_result(tiny, tmp_path):
     resumed = run_fit(tiny, tmp_path / "cut", cfg, resume=True)
     a = np.load(tmp_path / "whole" / "density.npz")["raw"]
     b = np.load(tmp_path / "cut" / "density.npz")["raw"]
-    np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-3)
+    if area_step == 0.0:
+        np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-3)
+    else:
+        assert np.mean(np.abs(a - b) > 1e-3) < 1e-3  # at most 0.1 % of the nodes differ
     assert resumed["fit"]["mask_iou"] == pytest.approx(whole["fit"]["mask_iou"], abs=1e-3)
 
 

@@ -49,3 +49,29 @@ def test_surface_area_gradient():
         return regularizers.surface_area(sigma, res, 0.25)
 
     assert np.abs(check_gradient(loss, sigma0)).max() > 1e-3
+
+
+def test_surface_area_step_descends_and_stays_in_the_allowed_region():
+    """A small step lowers the area of a bumpy field, moves nothing outside ``allowed``,
+    and has the requested size at the gradient's RMS."""
+    import mitsuba as mi
+
+    from shadowcarve.elements import Bounds
+    from shadowcarve.model.grid import DensityGrid
+
+    res = 12
+    grid = DensityGrid(Bounds((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0)), res,
+                       np.random.default_rng(5).normal(0, 2, (res,) * 3).astype(np.float32))
+    allowed = np.ones((res,) * 3, np.float32)
+    allowed[:, :, : res // 2] = 0.0
+    step = regularizers.surface_area_step(grid.raw, grid.activation, res, grid.voxel_size,
+                                          mi.Float(allowed.ravel()), 0.05)
+    s = np.asarray(step)
+    assert np.all(s[allowed.ravel() == 0] == 0) and np.abs(s).max() > 0
+    assert np.sqrt(np.mean(s**2)) == pytest.approx(0.05, rel=1e-3)
+
+    def area(raw):
+        return float(regularizers.surface_area(grid.activation(raw), res, grid.voxel_size,
+                                               regularizers.AREA_STEP_EPS)[0])
+
+    assert area(grid.raw - step) < area(grid.raw)

@@ -93,6 +93,13 @@ class RegConfig:
     scenes (bunny 0.707 -> 0.742), down on the torus (0.697 -> 0.640, its tube thins)
     and the sun bunny; Chamfer worse on 5. Off by default: it also makes runs with the same
     seed differ (docs/results.md, the surface-area prior)."""
+    area_step: float = 0.1
+    """Size of a plain-gradient step down the opacity field's surface area after each
+    Adam step, as a fraction of the learning rate where the area's gradient is at its
+    RMS (``regularizers.surface_area_step``): the surface moves, space where the area
+    does not change barely does. Against 0: volumetric IoU up on the bunny (0.707 ->
+    0.722), the 8-light bunny and the torus (0.697 -> 0.755), at some cost in held-out mask
+    IoU (docs/fit.md, regularisers)."""
     hull: bool = True
     """Keep space that carving proved empty empty (the fit only acts inside the hull)."""
     silhouette: float = 3.0

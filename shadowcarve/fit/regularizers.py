@@ -11,6 +11,8 @@
   anisotropic total variation, in units of one face of the box). Among the shapes
   that cast the same shadows it prefers the one with the least surface: material
   added toward the light, or a hollow behind a shell, adds surface.
+- ``surface_area_step``: the same surface area as a plain-gradient step, taken outside
+  Adam (the default way the prior enters a fit; ``area`` is the loss-term form).
 - ``binary``: ``mean(alpha (1 - alpha))`` with ``alpha = 1 - exp(-sigma h)`` the
   opacity of one voxel: zero for empty or opaque voxels, largest for
   half-transparent ones, so it pushes the field toward a solid/empty partition
@@ -73,3 +75,52 @@ def surface_area(sigma, res: int, voxel_size: float, eps: float = 1e-3):
     for diff in _neighbour_differences(alpha, res):
         total += dr.mean(dr.sqrt(dr.square(diff) + eps * eps) - eps)
     return total * res
+
+
+#: ``eps`` of the surface area that :func:`surface_area_step` descends. At 1e-3 the plain
+#: step is unstable where neighbouring opacities are nearly equal (the curvature there is
+#: 1/eps): a resumed run ended 0.022 away from an uninterrupted one in raw values; at
+#: 0.01 they agree to 2e-4, with the same bunny numbers. At 0.05 the bunny lost IoU
+#: (0.722 -> 0.695).
+AREA_STEP_EPS = 0.01
+
+
+def surface_area_step(raw, activation, res: int, voxel_size: float, allowed, size: float):
+    """A plain-gradient step down :func:`surface_area`, to subtract from ``raw``.
+
+    Why not a loss term for Adam: Adam divides each node's gradient by its own RMS,
+    so wherever the masks give a node no gradient, the area's tiny gradient there
+    moves it by a full step. Through Adam the prior thinned the torus's tube (IoU
+    0.697 -> 0.640) and made same-seed runs differ; as a plain step each node moves in
+    proportion to how much it changes the area (the torus went to 0.755).
+
+    Parameters
+    ----------
+    raw : mi.Float
+        Raw grid values, size res^3 ([z, y, x]); not modified.
+    activation
+        Raw to extinction (``DensityGrid.activation``).
+    res, voxel_size
+        The grid's nodes per axis and voxel size (world units).
+    allowed : mi.Float or None
+        1 where the fit may change the grid, 0 elsewhere (no step there).
+    size : float
+        The step at nodes where the gradient equals its RMS over the grid (raw units).
+
+    Returns
+    -------
+    mi.Float
+        The step, size res^3.
+    """
+    import mitsuba as mi
+
+    raw = mi.Float(dr.detach(raw))
+    dr.enable_grad(raw)
+    dr.backward(surface_area(activation(raw), res, voxel_size, AREA_STEP_EPS))
+    grad = dr.grad(raw)
+    if allowed is not None:
+        grad *= allowed
+    # Normalised by one global RMS, not per node: the step's size does not depend on
+    # the grid's resolution or the area's scale, and relative sizes stay as they are.
+    rms = dr.sqrt(dr.mean(dr.square(grad)))
+    return dr.opaque(mi.Float, size) * grad / (rms + 1e-20)

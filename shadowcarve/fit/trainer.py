@@ -169,7 +169,12 @@ class Trainer:
         grad = dr.grad(grid.raw)
         if allowed is not None:
             grad *= allowed
-        grid.raw = self.adam.step(grid.raw, grad, lr)
+        new_raw = self.adam.step(grid.raw, grad, lr)
+        if reg.area_step > 0:  # outside Adam on purpose: see regularizers.surface_area_step
+            new_raw = new_raw - regularizers.surface_area_step(
+                grid.raw, grid.activation, grid.res, grid.voxel_size, allowed,
+                lr * reg.area_step)
+        grid.raw = new_raw
         return {"loss": float(loss[0]), "mask_loss": float(mask_loss[0])}
 
     # -- stages -----------------------------------------------------------------------
