@@ -78,9 +78,9 @@ def test_carve_method_and_depth_test(tiny, tmp_path):
 def test_sphere_is_recovered(tmp_path):
     """A sphere under 8 lights, 24 views of 32 px, fitted at 16^3 then 32^3.
 
-    The fit issue asks for volumetric IoU >= 0.9 here (measured 0.92 with the
-    default 4-voxel shadow bias, no binarisation and the mesh cut at sigma h = 0.1;
-    carving alone 0.60). The schedule is its own (sigma 2 -> 1 px, 80 + 80 steps):
+    The fit issue asks for volumetric IoU >= 0.9 here (measured 0.937 with the default
+    4-voxel shadow bias, no binarisation, the surface-area step and the mesh cut at
+    sigma h = 0.1; 0.925 without the step; carving alone 0.60). The schedule is its own (sigma 2 -> 1 px, 80 + 80 steps):
     the quick preset's sigma of 3 px is coarse for 32 px images.
     """
     data = sphere_dataset(tmp_path)
