@@ -91,8 +91,9 @@ class RegConfig:
     """Prefers less surface: the opacity field's total variation, in box faces
     (``regularizers.surface_area``). At 1e-3: volumetric IoU up on 8 of the 10 bundled
     scenes (bunny 0.707 -> 0.742), down on the torus (0.697 -> 0.640, its tube thins)
-    and the sun bunny; Chamfer worse on 5. Off by default: it also makes runs with the same
-    seed differ (docs/results.md, the surface-area prior)."""
+    and the sun bunny; Chamfer worse on 5 (measured with ``area_step = 0``). Off: it also
+    makes runs with the same seed differ, and ``area_step`` (the same area, outside Adam)
+    replaced it (docs/results.md, the surface-area prior and step)."""
     area_step: float = 0.1
     """Size of a plain-gradient step down the opacity field's surface area after each
     Adam step, as a fraction of the learning rate where the area's gradient is at its
