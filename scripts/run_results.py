@@ -40,8 +40,7 @@ def main() -> int:
                    "--preset", args.preset, "--out", str(run)]
         if args.config:
             command += ["--config", args.config]
-        done = subprocess.run(command,
-                              capture_output=True, text=True, check=False)
+        done = subprocess.run(command, capture_output=True, text=True, check=False)
         if done.returncode != 0:
             print(f"{name}: failed: {done.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
             continue

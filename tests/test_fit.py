@@ -80,8 +80,9 @@ def test_sphere_is_recovered(tmp_path):
 
     The fit issue asks for volumetric IoU >= 0.9 here (measured 0.937 with the default
     4-voxel shadow bias, no binarisation, the surface-area step and the mesh cut at
-    sigma h = 0.1; 0.925 without the step; carving alone 0.60). The schedule is its own (sigma 2 -> 1 px, 80 + 80 steps):
-    the quick preset's sigma of 3 px is coarse for 32 px images.
+    sigma h = 0.1; 0.925 without the step; carving alone 0.60). The schedule is its own
+    (sigma 2 -> 1 px, 80 + 80 steps): the quick preset's sigma of 3 px is coarse for
+    32 px images.
     """
     data = sphere_dataset(tmp_path)
     stages = [{"resolution": 16, "sigma_px": 2.0, "iterations": 80, "lr": 0.3},
@@ -99,7 +100,8 @@ def test_resume_gives_the_same_result(tiny, tmp_path, area_step):
     """Without the surface-area step, resumed and uninterrupted runs agree node by node.
     With it (the default, ``None``), same-seed runs are not bitwise stable: measured on
     this scene, they end in one of two states 0.013 apart in raw value at 28 of the
-    110 592 nodes (docs/fit.md, regularisers), so only the result is compared there."""
+    110 592 nodes (docs/results.md, the surface-area step), so only the result is
+    compared there."""
     cfg = shrunk("default")
     if area_step is not None:
         cfg = merge(cfg, {"reg": {"area_step": area_step}}, "test")
@@ -242,7 +244,6 @@ def test_batched_prediction_and_targets_match_one_at_a_time(tmp_path):
     many = fs.targets_for([2.0, 0.0, 1.0])
     for sigma in (2.0, 0.0, 1.0):
         np.testing.assert_array_equal(many[sigma], fs.targets(sigma))
-
 
 
 def test_surface_area_term_enters_the_loss(tiny, tmp_path):

@@ -67,6 +67,7 @@ def surface_area(sigma, res: int, voxel_size: float, eps: float = 1e-3):
     equal (inside the object) the gradient's sign follows rounding noise, Adam turns
     those tiny gradients into full steps, and two runs with the same seed end up to
     0.17 apart in raw values (5e-4 without the term), with the same masks and meshes.
+    :func:`surface_area_step` descends it outside Adam instead (the default).
     """
     import mitsuba as mi
 
