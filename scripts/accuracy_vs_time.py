@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """What accuracy costs in time: sweep the knobs of a fit and draw the frontier.
 
-    python scripts/accuracy_vs_time.py                 # the full sweep (about 40 min here)
+    python scripts/accuracy_vs_time.py                 # the full sweep (about 95 min here)
     python scripts/accuracy_vs_time.py --quick         # a small sweep (a few minutes)
     python scripts/accuracy_vs_time.py --anytime       # IoU vs time within one fit per preset
 
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import tomli_w
 
-from shadowcarve.fit.config import PRESETS
+from shadowcarve.fit.config import PRESETS, resolve, to_dict
 
 
 def schedule(preset: str) -> list[tuple]:
@@ -53,35 +53,38 @@ def stages(spec, spv: float | None = None, scale: float = 1.0) -> list[dict]:
     return out
 
 
+def final(res: int) -> list[tuple]:
+    """The default schedule with its last stage at ``res`` (all stages at 16 for 16)."""
+    if res <= 16:
+        return [(16, s, i, lr) for _, s, i, lr in DEFAULT]
+    return DEFAULT[:-1] + [(res,) + DEFAULT[-1][1:]]
+
+
 def full_sweep() -> list[tuple[str, str, dict]]:
     """(knob, value, overrides of the default preset), one knob at a time."""
-    def final(res):
-        return [DEFAULT[0], DEFAULT[1], (res, 1.0, 150, 0.1)] if res > 16 else \
-            [(16, s, i, lr) for _, s, i, lr in DEFAULT]
-
+    last = DEFAULT[-1]
+    total = sum(it for _, _, it, _ in DEFAULT)
     runs = [("base", "default", {})]
-    runs += [("resolution", str(r), {"stages": stages(final(r))}) for r in (16, 48, 64)]
+    runs += [("resolution", str(r), {"stages": stages(final(r))}) for r in (16, 32, 64)]
     runs += [("samples_per_voxel", str(s), {"stages": stages(DEFAULT, spv=s)}) for s in (1.0, 4.0)]
     runs += [("iterations", f"x{s:g}", {"stages": stages(DEFAULT, scale=s)})
              for s in (0.25, 0.5, 2.0)]
-    runs += [("stages", "1", {"stages": stages([(32, 1.0, 500, 0.2)])}),
-             ("stages", "2", {"stages": stages([(16, 3.0, 150, 0.3), (32, 1.0, 350, 0.2)])}),
+    # One and two stages keep the total number of steps and end like the default.
+    runs += [("stages", "1", {"stages": stages([(last[0], last[1], total, last[3])])}),
+             ("stages", "2", {"stages": stages([DEFAULT[0], (last[0], last[1],
+                                                             total - DEFAULT[0][2], last[3])])}),
              ("stages", "4", {"stages": stages([(8, 4.0, 100, 0.3)] + DEFAULT)})]
     runs += [("views", str(v), {"data": {"views": v}}) for v in (12, 25, 50)]
     runs += [("image_size", str(s), {"data": {"image_size": s}}) for s in (32, 48, 96, 128)]
-    runs += [("rays_per_batch", str(b), {"optim": {"rays_per_batch": b}})
-             for b in (2048, 4096, 16384)]
+    # 16384 rays per batch is the best preset (the preset=best row).
+    runs += [("rays_per_batch", str(b), {"optim": {"rays_per_batch": b}}) for b in (2048, 4096)]
     runs += [("shadow_test", "depth", {"shadow_test": "depth"})]
+    runs += [("area_step", "0", {"reg": {"area_step": 0.0}})]
+    runs += [("supersample", "1", {"model": {"supersample": 1}})]
     runs += [("seed", str(k), {"seed": k}) for k in (1, 2)]
     runs += [("preset", name, {}) for name in ("quick", "best")]
-    runs += [("combined", "img96+x2", {"data": {"image_size": 96},
-                                       "stages": stages(DEFAULT, scale=2.0)}),
-             ("combined", "img128+x4+b16k", {"data": {"image_size": 128},
-                                             "optim": {"rays_per_batch": 16384},
-                                             "stages": stages(DEFAULT, scale=4.0)}),
-             ("combined", "res64+x4+b16k", {"optim": {"rays_per_batch": 16384},
-                                            "stages": stages(DEFAULT[:2] + [(64, 1.0, 150, 0.1)],
-                                                             scale=4.0)})]
+    runs += [("combined", "best+x2", {"optim": {"rays_per_batch": 16384},
+                                      "stages": stages(DEFAULT, scale=2.0)})]
     return runs
 
 
@@ -91,7 +94,7 @@ def small_sweep() -> list[tuple[str, str, dict]]:
             ("iterations", "x0.5"), ("iterations", "x2"), ("image_size", "32"),
             ("image_size", "96"), ("views", "25"), ("shadow_test", "depth"), ("seed", "1"),
             ("seed", "2"), ("preset", "quick"), ("preset", "best"), ("stages", "2"),
-            ("rays_per_batch", "16384")}
+            ("area_step", "0"), ("supersample", "1")}
     return [r for r in full_sweep() if (r[0], r[1]) in keep]
 
 
@@ -104,13 +107,15 @@ def quick_sweep() -> list[tuple[str, str, dict]]:
 def run_one(scene: str, preset: str, overrides: dict, run: Path) -> dict | None:
     """Fit ``scene`` with ``preset`` + ``overrides`` into ``run`` (reused when already done)."""
     run.mkdir(parents=True, exist_ok=True)
-    wanted = tomli_w.dumps({"preset": preset, **overrides})
+    config = run / "overrides.toml"
+    config.write_text(tomli_w.dumps(overrides))
+    # The stamp is the whole resolved configuration, so that a run made before the
+    # package's defaults changed is not reused.
+    wanted = tomli_w.dumps(to_dict(resolve(preset, config)))
     stamp, metrics_file = run / "sweep.toml", run / "metrics.json"
     if stamp.is_file() and stamp.read_text() == wanted and metrics_file.is_file():
         return json.loads(metrics_file.read_text())
     metrics_file.unlink(missing_ok=True)
-    config = run / "overrides.toml"
-    config.write_text(tomli_w.dumps(overrides))
     done = subprocess.run([sys.executable, "-m", "shadowcarve", "fit", f"scenes/{scene}.xml",
                            "--preset", preset, "--config", str(config), "--out", str(run)],
                           capture_output=True, text=True, check=False)
