@@ -89,7 +89,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
                   f"(continue with --resume --out {out})", file=sys.stderr)
             return 130
     summary = metrics.get("fit", metrics["carve"])
-    shown = ", ".join(f"{k} {v:.3f}" for k, v in summary.items())
+    # Three significant digits, so that a Chamfer distance of 0.0154 does not print as 0.015.
+    shown = ", ".join(f"{k} {v:.3g}" for k, v in summary.items())
     print(f"wrote {out}/report.md in {metrics['time']['total_s']:.1f} s: {shown}")
     if metrics["bounds_from"] == "carve":
         print(f"note: the bounds were carved from the masks ({metrics['bounds']}); with few "

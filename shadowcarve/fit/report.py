@@ -84,7 +84,8 @@ def render_meshes(meshes: list[tuple[str, trimesh.Trimesh]], path: Path) -> None
 
 
 def _fmt(x) -> str:
-    return f"{x:.3f}" if isinstance(x, float) else str(x)
+    # Three significant digits: a Chamfer distance of 0.0154 must not read as 0.015.
+    return f"{x:.3g}" if isinstance(x, float) else str(x)
 
 
 def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) -> None:
