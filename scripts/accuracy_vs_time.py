@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """What accuracy costs in time: sweep the knobs of a fit and draw the frontier.
 
-    python scripts/accuracy_vs_time.py                 # the full sweep (about 95 min here)
+    python scripts/accuracy_vs_time.py                 # the full sweep (about 90 min here)
     python scripts/accuracy_vs_time.py --quick         # a small sweep (a few minutes)
     python scripts/accuracy_vs_time.py --anytime       # IoU vs time within one fit per preset
 

@@ -56,6 +56,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
     from .fit.config import resolve
     from .fit.pipeline import run_fit
+    from .fit.report import format_metric
 
     flags: dict = {}
     if args.method:
@@ -89,8 +90,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
                   f"(continue with --resume --out {out})", file=sys.stderr)
             return 130
     summary = metrics.get("fit", metrics["carve"])
-    # Three significant digits, so that a Chamfer distance of 0.0154 does not print as 0.015.
-    shown = ", ".join(f"{k} {v:.3g}" for k, v in summary.items())
+    shown = ", ".join(f"{k} {format_metric(v)}" for k, v in summary.items())
     print(f"wrote {out}/report.md in {metrics['time']['total_s']:.1f} s: {shown}")
     if metrics["bounds_from"] == "carve":
         print(f"note: the bounds were carved from the masks ({metrics['bounds']}); with few "

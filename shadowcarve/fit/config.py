@@ -179,8 +179,8 @@ class FitConfig:
 # 0.0073, F 0.686 -> 0.758 on bunny_lights8; the bunny 0.703 -> 0.707). 64^3 after
 # 32^3 was still below after 400 steps. best is default with twice the rays per step.
 # Both carve at 32^3 (48^3 until the ninth session): the looser hull the fit starts from
-# and stays in let the one-light bunny stay solid (0.722 / 0.0247 / 0.476 -> 0.757 /
-# 0.0154 / 0.515, docs/fit.md, presets); the 8-light bunny did not change (0.880 -> 0.878).
+# and stays in let the one-light bunny stay solid (0.722 / 0.0247 / 0.476 -> 0.758 /
+# 0.0152 / 0.517, docs/results.md); the 8-light bunny did not change (0.880 -> 0.878).
 _DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 200, 0.2), Stage(48, 1.0, 400, 0.2))
 PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(image_size=48), carve=CarveConfig(resolution=32),

@@ -83,8 +83,9 @@ def render_meshes(meshes: list[tuple[str, trimesh.Trimesh]], path: Path) -> None
     plotter.close()
 
 
-def _fmt(x) -> str:
-    # Three significant digits: a Chamfer distance of 0.0154 must not read as 0.015.
+def format_metric(x) -> str:
+    """A metric as shown to users: three significant digits, so that a Chamfer distance
+    of 0.0154 does not read as 0.015; anything but a float as it is."""
     return f"{x:.3g}" if isinstance(x, float) else str(x)
 
 
@@ -99,7 +100,7 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
     fit, carve = metrics.get("fit", {}), metrics.get("carve", {})
     for label, key in rows:
         if key in fit or key in carve:
-            lines.append(f"| {label} | {_fmt(fit.get(key, '—'))} | {_fmt(carve.get(key, '—'))} |")
+            lines.append(f"| {label} | {format_metric(fit.get(key, '—'))} | {format_metric(carve.get(key, '—'))} |")
     lines += ["", f"Wall time: {metrics['time']['total_s']:.1f} s in total "
               f"(carving {metrics['time']['carve_s']:.1f} s; stages "
               + ", ".join(f"{t:.1f}" for t in metrics["time"]["stages_s"]) + " s). "
