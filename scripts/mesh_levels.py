@@ -6,7 +6,8 @@
     python scripts/mesh_levels.py --self-consistency runs/results-default/bunny
 
 For every run folder (its ``density.npz`` and ``metrics.json``) and every level
-``sigma * h`` in ``--optical-depths`` (h the fitted grid's voxel size): the
+``sigma * h`` in ``--optical-depths`` (h the fitted grid's voxel size), cut from
+the field of the run's ``mesh.source``: the
 volumetric IoU, Chamfer distance and F-score of that cut against the dataset's
 ground truth (no refit). With ``--self-consistency`` also,
 without any ground truth, the agreement of the cut's silhouettes (ray-traced
@@ -61,7 +62,9 @@ def main() -> int:
 
     for run in map(Path, args.runs):
         ds, grid, cfg = load_run(run, check_files=False)
-        sigma = grid.sigma_numpy()
+        # Cut the field the run's mesh was cut from (``mesh.source``).
+        surface = grid.marched(cfg.model.supersample) if cfg.mesh.source == "marched" else grid
+        sigma = surface.sigma_numpy()
         meshes = [extract(sigma, grid.bounds, density_level(grid.voxel_size, tau))
                   for tau in args.optical_depths]
         gt = GroundTruth(trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")) \

@@ -54,8 +54,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
         TimeRemainingColumn,
     )
 
+    from .data.dataset import load_dataset
     from .fit.config import resolve
-    from .fit.pipeline import run_fit
+    from .fit.pipeline import resolve_dataset, run_fit
     from .fit.report import format_metric
 
     flags: dict = {}
@@ -65,7 +66,10 @@ def cmd_fit(args: argparse.Namespace) -> int:
         flags["shadow_test"] = args.shadow_test
     if args.seed is not None:
         flags["seed"] = args.seed
-    cfg = resolve(args.preset, args.config, flags)
+    # The presets depend on the number of lights, so the dataset comes first (a scene is
+    # synthesised here once and found in its cache by run_fit).
+    root = resolve_dataset(Path(args.input))
+    cfg = resolve(args.preset, args.config, flags, lights=len(load_dataset(root).lights))
     out = Path(args.out) if args.out else _fresh_run_dir(Path(args.input))
     columns = (TextColumn("[bold]{task.description}"), BarColumn(),
                TextColumn("{task.completed}/{task.total}"), TextColumn("loss {task.fields[loss]}"),

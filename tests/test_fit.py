@@ -2,13 +2,17 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
 from shadowcarve.cli import main
+from shadowcarve.elements import Bounds
 from shadowcarve.errors import DatasetError, ShadowcarveError
 from shadowcarve.fit.config import PRESETS, merge, resolve
+from shadowcarve.fit.mesh import SURFACE_OPTICAL_DEPTH, extract
 from shadowcarve.fit.pipeline import run_fit
 from shadowcarve.scene.loader import load_scene
 from shadowcarve.synth.synthesize import synthesize
@@ -164,6 +168,17 @@ def test_config_precedence(tmp_path):
         resolve("quick", toml)
 
 
+def test_presets_for_several_lights(tmp_path):
+    one, several = resolve("default"), resolve("default", lights=8)
+    assert (one.data.image_size, one.reg.area_step) == (64, 0.1)
+    assert (several.data.image_size, several.reg.area_step) == (96, 0.0)
+    assert several.stages == one.stages and resolve("quick", lights=8) == resolve("quick")
+    toml = tmp_path / "c.toml"
+    toml.write_text("[data]\nimage_size = 64\n")  # the file still beats the preset
+    cfg = resolve("best", toml, lights=2)
+    assert (cfg.data.image_size, cfg.reg.area_step) == (64, 0.0)
+
+
 def test_views_and_eval_every(tiny, tmp_path):
     cfg = merge(shrunk("quick"), {"data": {"views": 3, "image_size": 16}, "eval_every": 1,
                                   "stages": [{"resolution": 8, "sigma_px": 1.0,
@@ -202,13 +217,34 @@ def test_outline_pixels_all_see_the_object(tmp_path):
     assert not marked[~frames.train].any()
 
 
+def read_vol(path) -> np.ndarray:
+    """A one-channel float32 gridvolume file's values, [z, y, x]."""
+    raw = Path(path).read_bytes()
+    nx, ny, nz = np.frombuffer(raw[8:20], "<i4")
+    return np.frombuffer(raw[48:], "<f4").reshape(nz, ny, nx)
+
+
 def test_mesh_level_follows_the_configured_rule(tiny, tmp_path):
     base = run_fit(tiny, tmp_path / "a", shrunk("quick"))
-    assert base["level"]["rule"] == "fixed" and base["surface_optical_depth"] == 0.1
-    cfg = merge(shrunk("quick"), {"mesh": {"surface_optical_depth": 0.05}}, "test")
+    assert base["level"]["rule"] == "fixed" and base["surface_optical_depth"] == SURFACE_OPTICAL_DEPTH
+    # The mesh is the level set of the marched field, which density.vol holds.
+    bounds = Bounds.from_json(base["bounds"])
+    marched = extract(read_vol(tmp_path / "a" / "density.vol"), bounds, base["density_level"])
+    mesh = trimesh.load(tmp_path / "a" / "mesh.ply", force="mesh")
+    assert len(mesh.faces) > 100 and mesh.volume == pytest.approx(marched.volume, rel=1e-6)
+    nodes = run_fit(tiny, tmp_path / "n", merge(shrunk("quick"), {"mesh": {"source": "nodes"}},
+                                                "test"))
+    assert nodes["level"]["source"] == "nodes"
+    with np.load(tmp_path / "n" / "density.npz") as saved:
+        cut = extract(saved["sigma"], bounds, nodes["density_level"])
+    assert trimesh.load(tmp_path / "n" / "mesh.ply", force="mesh").volume == \
+        pytest.approx(cut.volume, rel=1e-6)
+    assert abs(cut.volume - marched.volume) > 1e-3 * marched.volume
+    half = 0.5 * SURFACE_OPTICAL_DEPTH
+    cfg = merge(shrunk("quick"), {"mesh": {"surface_optical_depth": half}}, "test")
     lower = run_fit(tiny, tmp_path / "b", cfg)
     assert lower["density_level"] == pytest.approx(base["density_level"] * 0.5)
-    assert lower["surface_optical_depth"] == 0.05
+    assert lower["surface_optical_depth"] == half
     chosen = run_fit(tiny, tmp_path / "c", merge(shrunk("quick"), {"mesh": {"rule": "silhouette"}},
                                                  "test"))
     agreement = chosen["level"]["silhouette_iou"]
@@ -218,6 +254,8 @@ def test_mesh_level_follows_the_configured_rule(tiny, tmp_path):
         assert float(saved["density_level"]) == pytest.approx(chosen["density_level"])
     with pytest.raises(ShadowcarveError):
         merge(shrunk("quick"), {"mesh": {"rule": "lowest"}}, "test")
+    with pytest.raises(ShadowcarveError):
+        merge(shrunk("quick"), {"mesh": {"source": "raw"}}, "test")
     with pytest.raises(ShadowcarveError):
         merge(shrunk("quick"), {"mesh": {"surface_optical_depth": 0.0}}, "test")
 

@@ -50,7 +50,8 @@ def test_silhouette_rule_cuts_where_the_density_looks_opaque():
                        grid0.activation)
     light = Light(type="point", position=(0.0, 5.0, 0.0), intensity=(1.0, 1.0, 1.0))
     model = ShadowModel([light], [], BOUNDS)
-    choice = choose_level("silhouette", np.log(2), CANDIDATES, model, grid, grid, frames_around())
+    choice = choose_level("silhouette", np.log(2), CANDIDATES, model, grid, grid,
+                          grid.voxel_size, frames_around())
     # Each candidate level set is a sphere; the one closest to the analytic opacity
     # silhouette is the right cut, and the ramp puts it below sigma h = ln 2.
     radii = [R_EDGE - (R_EDGE - R_CORE) * f * np.log(2) / (peak * h) for f in CANDIDATES]
@@ -58,5 +59,6 @@ def test_silhouette_rule_cuts_where_the_density_looks_opaque():
     assert choice.optical_depth == pytest.approx(best * np.log(2))
     assert best < 1.0
     assert max(choice.agreement.values()) > 0.9
-    fixed = choose_level("fixed", np.log(2), CANDIDATES, model, grid, grid, frames_around())
+    fixed = choose_level("fixed", np.log(2), CANDIDATES, model, grid, grid, grid.voxel_size,
+                         frames_around())
     assert fixed.optical_depth == np.log(2) and fixed.agreement == {}

@@ -25,7 +25,8 @@ class DataConfig:
     """Working image width in pixels (masks are box-filtered down to it; height keeps the
     aspect). Finer images raised every number with several lights (96 px: the 8-light
     bunny 0.877 -> 0.895 IoU) but lowered volumetric IoU on 5 of 8 one-light scenes
-    (docs/accuracy_vs_time.md, section 7)."""
+    (docs/accuracy_vs_time.md, section 7), so ``default`` and ``best`` use 96 with several
+    lights (``SEVERAL_LIGHTS``)."""
     holdout_every: int = 10
     """Every n-th camera (all its frames) is held out for evaluation; 0 holds out none."""
     views: int = 0
@@ -100,7 +101,8 @@ class RegConfig:
     RMS (``regularizers.surface_area_step``): the surface moves, space where the area
     does not change barely does. Against 0: volumetric IoU up on the bunny (0.707 ->
     0.722), the 8-light bunny and the torus (0.697 -> 0.755), at some cost in held-out mask
-    IoU (docs/fit.md, regularisers)."""
+    IoU (docs/fit.md, regularisers). Off in ``default`` and ``best`` with several lights
+    (``SEVERAL_LIGHTS``)."""
     hull: bool = True
     """Keep space that carving proved empty empty (the fit only acts inside the hull)."""
     silhouette: float = 3.0
@@ -129,6 +131,13 @@ class ModelConfig:
 class MeshConfig:
     """Where the mesh is cut from the fitted density."""
 
+    source: str = "marched"
+    """Which field is cut: ``marched``, the field the forward model marches
+    (``model.supersample`` times finer, post-activation; what ``density.vol`` holds), or
+    ``nodes``, the fit's own grid (until the tenth session). The level is the same
+    extinction either way (``sigma * h`` with ``h`` the fit's voxel size). Over nine
+    bundled scenes and the test sphere, the best mean volumetric IoU of the marched cuts
+    (0.728, at 0.07) beat the nodes' best (0.722, also at 0.07; docs/fit.md, step 5)."""
     rule: str = "fixed"
     """``fixed``: the level set ``sigma * h = surface_optical_depth``. ``silhouette``:
     of the levels ``ln 2 * f`` for ``f`` in ``fractions``, the one whose mesh
@@ -188,6 +197,19 @@ PRESETS: dict[str, FitConfig] = {
     "default": FitConfig(carve=CarveConfig(resolution=32), stages=_DEFAULT_STAGES),
     "best": FitConfig(carve=CarveConfig(resolution=32), optim=OptimConfig(rays_per_batch=16384),
                       stages=_DEFAULT_STAGES),
+}
+
+#: What ``default`` and ``best`` change when the dataset has several lights (applied before
+#: the ``--config`` file and the flags, so both still override it). With several lights
+#: the shadows pin the shape down, so finer targets give a finer shape and the surface-area
+#: step only biases it; with one light finer targets push the fit further along the
+#: one-light ambiguity (volumetric IoU fell on 5 of 8 one-light scenes at 96 px) and the
+#: step is what keeps it solid (docs/accuracy_vs_time.md, section 7). With the mesh cut
+#: as today (docs/results.md): bunny_lights8 0.869 / 0.0079 / 0.730 -> 0.892 / 0.0066 /
+#: 0.815, bunny_onecam 0.820 / 0.0107 / 0.607 -> 0.836 / 0.0117 / 0.689.
+SEVERAL_LIGHTS: dict[str, dict] = {
+    "default": {"data": {"image_size": 96}, "reg": {"area_step": 0.0}},
+    "best": {"data": {"image_size": 96}, "reg": {"area_step": 0.0}},
 }
 
 
@@ -254,6 +276,8 @@ def validate(cfg: FitConfig) -> FitConfig:
         raise ValueError("mesh.surface_optical_depth must be > 0")
     if not isinstance(cfg.model.supersample, int) or cfg.model.supersample < 1:
         raise ValueError("model.supersample must be an integer >= 1")
+    if cfg.mesh.source not in ("marched", "nodes"):
+        raise ValueError(f"mesh.source must be 'marched' or 'nodes', not {cfg.mesh.source!r}")
     if cfg.mesh.rule not in ("fixed", "silhouette"):
         raise ValueError(f"mesh.rule must be 'fixed' or 'silhouette', not {cfg.mesh.rule!r}")
     if not cfg.mesh.fractions or min(cfg.mesh.fractions) <= 0:
@@ -286,11 +310,15 @@ def save_toml(cfg: FitConfig, path) -> None:
     Path(path).write_text(tomli_w.dumps(to_dict(cfg)))
 
 
-def resolve(preset: str, config_file=None, flags: dict | None = None) -> FitConfig:
-    """Preset, then the TOML file, then the flags."""
+def resolve(preset: str, config_file=None, flags: dict | None = None,
+            lights: int = 1) -> FitConfig:
+    """The preset (with its ``SEVERAL_LIGHTS`` changes when the dataset has ``lights`` > 1),
+    then the TOML file, then the flags."""
     if preset not in PRESETS:
         raise ShadowcarveError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
     cfg = PRESETS[preset]
+    if lights > 1 and preset in SEVERAL_LIGHTS:
+        cfg = merge(cfg, SEVERAL_LIGHTS[preset], f"preset {preset!r} for several lights")
     if config_file is not None:
         cfg = merge(cfg, load_toml(config_file), str(config_file))
     if flags:

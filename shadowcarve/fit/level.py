@@ -5,16 +5,16 @@ a pixel "object" where the density's opacity ``1 - T`` passes 1/2. A grazing ray
 crosses many voxels of a surface's density ramp, so that outline can lie outside
 the level set ``sigma h = ln 2`` (measured with the grid marched as it is: the
 ln 2 mesh's silhouettes were 6-8 % smaller than the density's own). The
-``silhouette`` rule therefore cuts the mesh (from the fit's nodes) at the
+``silhouette`` rule therefore cuts the mesh (from ``mesh.source``) at the
 candidate level whose ray-traced silhouettes agree best (IoU) with the opacity
 silhouettes of the field the forward model marches, seen from a fixed set of
 training cameras: the mesh shows what the fitted density shows. The candidates
 and the cameras are fixed in advance; nothing here looks at a ground truth.
 
 Since the fit no longer binarises its density (``reg.binary = 0``), the default is
-the ``fixed`` rule at ``sigma h = 0.1``: on the bundled scenes and the test sphere the
-silhouette rule picked levels whose volumetric IoU was 0.01-0.22 lower than that
-(docs/fit.md, step 5).
+the ``fixed`` rule (``mesh.SURFACE_OPTICAL_DEPTH``): on the bundled scenes and the test
+sphere the silhouette rule picked levels whose volumetric IoU was 0.01-0.22 lower than
+a fixed level (docs/fit.md, step 5).
 """
 
 from __future__ import annotations
@@ -78,12 +78,13 @@ def silhouettes(model: ShadowModel, view: DensityGrid, meshes, origins, directio
     return seen, hits
 
 
-def silhouette_agreement(model: ShadowModel, grid: DensityGrid, view: DensityGrid, origins,
-                         directions, optical_depths) -> list[float]:
-    """IoU of each level's mesh silhouette (cut from ``grid``) with the opacity > 1/2
-    silhouette of ``view``, the field ``model`` marches (``grid.marched(...)``)."""
-    sigma = grid.sigma_numpy()
-    meshes = [extract(sigma, grid.bounds, density_level(grid.voxel_size, tau))
+def silhouette_agreement(model: ShadowModel, view: DensityGrid, surface: DensityGrid,
+                         voxel_size: float, origins, directions, optical_depths) -> list[float]:
+    """IoU of each level's mesh silhouette with the opacity > 1/2 silhouette of ``view``,
+    the field ``model`` marches. The meshes are cut from ``surface``'s nodes at the levels
+    ``sigma * voxel_size = tau`` (``voxel_size``: the fit's grid's)."""
+    sigma = surface.sigma_numpy()
+    meshes = [extract(sigma, surface.bounds, density_level(voxel_size, tau))
               for tau in optical_depths]
     seen, hits = silhouettes(model, view, meshes, origins, directions)
     out = []
@@ -93,14 +94,17 @@ def silhouette_agreement(model: ShadowModel, grid: DensityGrid, view: DensityGri
     return out
 
 
-def choose_level(rule: str, fixed: float, fractions, model: ShadowModel, grid: DensityGrid,
-                 view: DensityGrid, frames: FrameSet) -> LevelChoice:
+def choose_level(rule: str, fixed: float, fractions, model: ShadowModel, view: DensityGrid,
+                 surface: DensityGrid, voxel_size: float, frames: FrameSet) -> LevelChoice:
     """The surface optical depth by ``rule``: ``fixed`` (``fixed``) or ``silhouette``
-    (the best of ``ln 2 * f`` for ``f`` in ``fractions``; ties go to the higher level)."""
+    (the best of ``ln 2 * f`` for ``f`` in ``fractions``; ties go to the higher level).
+    ``view`` is the field ``model`` marches, ``surface`` the grid the mesh is cut from and
+    ``voxel_size`` the fit's grid's (see ``silhouette_agreement``)."""
     if rule == "fixed":
         return LevelChoice(fixed, {})
     taus = [HALF_ABSORBING * f for f in fractions]
     origins, directions = camera_rays(frames)
-    scores = silhouette_agreement(model, grid, view, origins, directions, taus)
+    scores = silhouette_agreement(model, view, surface, voxel_size, origins, directions,
+                                  taus)
     best = int(np.argmax(scores))
     return LevelChoice(taus[best], {f"{t:.4g}": round(float(s), 4) for t, s in zip(taus, scores)})

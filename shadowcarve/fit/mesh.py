@@ -1,8 +1,8 @@
 """Meshes from grids by marching cubes (scikit-image), in world coordinates.
 
 The density level is fixed by a rule, never picked per object: the surface is
-where one voxel length of density absorbs half of the light,
-``sigma * h = ln 2`` with ``h`` the grid's voxel size. Carved hulls (occupancy
+where one voxel length of density has a fixed optical depth,
+``sigma * h = SURFACE_OPTICAL_DEPTH`` with ``h`` the fit's voxel size. Carved hulls (occupancy
 0/1) are cut at 0.5.
 """
 
@@ -16,9 +16,11 @@ from skimage.measure import marching_cubes
 from ..elements import Bounds
 
 #: Optical depth of one voxel at the surface where the mesh is cut by default (one
-#: voxel length absorbs 10 % of the light). Set from the level sweep in docs/fit.md
-#: (step 5): the best mean volumetric IoU over the bundled scenes and the test sphere.
-SURFACE_OPTICAL_DEPTH = 0.1
+#: voxel length absorbs 7 % of the light). Set from the level sweeps in docs/fit.md
+#: (step 5): the best mean volumetric IoU over nine bundled scenes and the test sphere,
+#: of the candidates 0.05, 0.07, 0.1 and 0.15 (0.1 until the tenth session, when the
+#: mesh was still cut from the fit's nodes rather than the marched field).
+SURFACE_OPTICAL_DEPTH = 0.07
 
 #: One voxel length absorbs half the light: the ``silhouette`` rule's reference level.
 HALF_ABSORBING = float(np.log(2.0))

@@ -167,14 +167,20 @@ class Evaluator:
         mesh, choice = self.mesh(grid)
         return {**self.numbers(grid, mesh), "surface_optical_depth": choice.optical_depth}
 
+    def surface(self, grid: DensityGrid) -> DensityGrid:
+        """The grid whose nodes the mesh is cut from (``mesh.source``)."""
+        return self.view(grid) if self.ctx.cfg.mesh.source == "marched" else grid
+
     def level(self, grid: DensityGrid) -> LevelChoice:
         """The surface optical depth of ``grid``'s mesh by the configured rule."""
         m = self.ctx.cfg.mesh
-        return choose_level(m.rule, m.surface_optical_depth, m.fractions, self.model(), grid,
-                            self.view(grid), self.ctx.frames)
+        return choose_level(m.rule, m.surface_optical_depth, m.fractions, self.model(),
+                            self.view(grid), self.surface(grid), grid.voxel_size,
+                            self.ctx.frames)
 
     def mesh(self, grid: DensityGrid) -> tuple[trimesh.Trimesh, LevelChoice]:
-        """The fit's mesh: the density's level set at the rule's optical depth.
+        """The fit's mesh: the level set of ``surface(grid)`` at the rule's optical depth
+        (an extinction of ``optical_depth / h``, ``h`` the fit's voxel size).
 
         The last result is kept with the raw values it was cut from (the trainer
         replaces ``grid.raw`` every step), so the fit's final mesh does not rerun the
@@ -184,7 +190,7 @@ class Evaluator:
             return self._last_mesh[1:]
         choice = self.level(grid)
         level = density_level(grid.voxel_size, choice.optical_depth)
-        mesh = extract(grid.sigma_numpy(), grid.bounds, level)
+        mesh = extract(self.surface(grid).sigma_numpy(), grid.bounds, level)
         self._last_mesh = (grid.raw, mesh, choice)
         return mesh, choice
 
@@ -246,7 +252,8 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
         metrics["fit"] = final_numbers(evaluator, trainer, grid, mesh, choice)
         metrics["density_level"] = density_level(grid.voxel_size, choice.optical_depth)
         metrics["surface_optical_depth"] = choice.optical_depth
-        metrics["level"] = {"rule": cfg.mesh.rule, "silhouette_iou": choice.agreement}
+        metrics["level"] = {"rule": cfg.mesh.rule, "source": cfg.mesh.source,
+                            "silhouette_iou": choice.agreement}
     finish_outputs(ctx, evaluator, grid, mesh, carve_grid, carve_mesh, trainer,
                    metrics["density_level"])
     stages_s = trainer.history.stage_times if trainer else []

@@ -108,7 +108,8 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
               f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. "
               f"Mesh density level: sigma = {metrics['density_level']:.3g} (one voxel's "
               f"optical depth {metrics.get('surface_optical_depth', SURFACE_OPTICAL_DEPTH):.3g}, "
-              f"{metrics.get('level', {}).get('rule', 'fixed')} rule).", ""]
+              f"{metrics.get('level', {}).get('rule', 'fixed')} rule, cut from the "
+              f"{metrics.get('level', {}).get('source', 'nodes')} field).", ""]
     lines += [f"![{Path(img).stem}]({img})" for img in images]
     lines += ["", "## Configuration", "", "```toml", cfg_text.strip(), "```", ""]
     path.write_text("\n".join(lines))
