@@ -100,3 +100,21 @@ def test_upsample_jump_evaluates_a_fit_and_its_upsampled_grid(tmp_path):
     assert [x["res"] for x in lines] == [32, 48] and lines[0]["fitted_at"] == 32
     # As fitted, the script reproduces the fit's own held-out evaluation.
     assert lines[0]["mask_iou"] == pytest.approx(metrics["fit"]["mask_iou"], abs=1e-3)
+
+
+def test_visual_hull_of_a_sphere_converges_to_the_sphere(tmp_path):
+    """scripts/visual_hull.py: the hull of 22 outlines closes in on the ball as pixels shrink."""
+    from .test_fit import sphere_dataset
+
+    data = sphere_dataset(tmp_path, views=24, size=64)
+    done = subprocess.run([sys.executable, "scripts/visual_hull.py", str(data), "--image-size",
+                           "16", "32", "64"], cwd=REPO, capture_output=True, text=True,
+                          check=False)
+    assert done.returncode == 0, done.stderr
+    rows = [line.split() for line in done.stdout.strip().splitlines()]
+    iou = [float(w[w.index("IoU") + 1].rstrip(",")) for w in rows]
+    recall = [float(w[-1]) for w in rows]
+    # Pixel-centre sampling loses about half a pixel of outline, less at finer pixels; a
+    # wrong projection (flipped v, a camera looking the wrong way) would carve the ball away.
+    assert recall == sorted(recall) and iou == sorted(iou)
+    assert recall[-1] > 0.93 and 0.9 < iou[-1] < 0.99
