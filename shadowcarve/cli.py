@@ -55,7 +55,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     )
 
     from .data.dataset import load_dataset
-    from .fit.config import resolve
+    from .fit.config import SEVERAL_LIGHTS, resolve
     from .fit.pipeline import resolve_dataset, run_fit
     from .fit.report import format_metric
 
@@ -69,7 +69,13 @@ def cmd_fit(args: argparse.Namespace) -> int:
     # The presets depend on the number of lights, so the dataset comes first (a scene is
     # synthesised here once and found in its cache by run_fit).
     root = resolve_dataset(Path(args.input))
-    cfg = resolve(args.preset, args.config, flags, lights=len(load_dataset(root).lights))
+    lights = len(load_dataset(root).lights)
+    cfg = resolve(args.preset, args.config, flags, lights=lights)
+    if lights > 1 and args.preset in SEVERAL_LIGHTS:
+        print(f"note: the dataset has {lights} lights, so preset {args.preset!r} fits with "
+              f"[data] image_size = {cfg.data.image_size} and [reg] area_step = "
+              f"{cfg.reg.area_step:g} (fit.config.SEVERAL_LIGHTS; --config overrides it)",
+              file=sys.stderr)
     out = Path(args.out) if args.out else _fresh_run_dir(Path(args.input))
     columns = (TextColumn("[bold]{task.description}"), BarColumn(),
                TextColumn("{task.completed}/{task.total}"), TextColumn("loss {task.fields[loss]}"),

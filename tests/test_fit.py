@@ -179,6 +179,20 @@ def test_presets_for_several_lights(tmp_path):
     assert (cfg.data.image_size, cfg.reg.area_step) == (64, 0.0)
 
 
+def test_cli_says_when_the_preset_is_for_several_lights(tiny, tmp_path, capsys):
+    toml = tmp_path / "small.toml"
+    toml.write_text("[carve]\nresolution = 16\n[[stages]]\nresolution = 8\nsigma_px = 1.0\n"
+                    "iterations = 2\nlr = 0.2\n")
+    several = sphere_dataset(tmp_path / "ring", views=6, size=16)
+    assert main(["fit", str(several), "--config", str(toml), "--out", str(tmp_path / "a")]) == 0
+    err = capsys.readouterr().err
+    assert "the dataset has 8 lights" in err and "image_size = 96" in err
+    assert "image_size = 96" in (tmp_path / "a" / "config.toml").read_text()
+    assert main(["fit", str(tiny), "--config", str(toml), "--out", str(tmp_path / "b")]) == 0
+    assert "the dataset has" not in capsys.readouterr().err
+    assert "image_size = 64" in (tmp_path / "b" / "config.toml").read_text()
+
+
 def test_views_and_eval_every(tiny, tmp_path):
     cfg = merge(shrunk("quick"), {"data": {"views": 3, "image_size": 16}, "eval_every": 1,
                                   "stages": [{"resolution": 8, "sigma_px": 1.0,
