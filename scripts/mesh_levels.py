@@ -58,13 +58,11 @@ def main() -> int:
 
     from shadowcarve.fit.mesh import density_level, extract
     from shadowcarve.fit.metrics import GroundTruth, geometry
-    from shadowcarve.fit.pipeline import load_run
+    from shadowcarve.fit.pipeline import load_run, mesh_field
 
     for run in map(Path, args.runs):
         ds, grid, cfg = load_run(run, check_files=False)
-        # Cut the field the run's mesh was cut from (``mesh.source``).
-        surface = grid.marched(cfg.model.supersample) if cfg.mesh.source == "marched" else grid
-        sigma = surface.sigma_numpy()
+        sigma = mesh_field(cfg, grid).sigma_numpy()  # the field the run's mesh was cut from
         meshes = [extract(sigma, grid.bounds, density_level(grid.voxel_size, tau))
                   for tau in args.optical_depths]
         gt = GroundTruth(trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")) \

@@ -123,6 +123,14 @@ def hull_grid(hull: np.ndarray, bounds: Bounds) -> DensityGrid:
                        grid.activation)
 
 
+def mesh_field(cfg: FitConfig, grid: DensityGrid, view: DensityGrid | None = None) -> DensityGrid:
+    """The grid whose nodes a fit's mesh is cut from (``mesh.source``): ``grid`` itself, or
+    the field the forward model marches (``view``, made from ``grid`` if not given)."""
+    if cfg.mesh.source == "nodes":
+        return grid
+    return view if view is not None else grid.marched(cfg.model.supersample)
+
+
 class Evaluator:
     """Held-out mask metrics and, with a ground truth, geometry metrics of a grid."""
 
@@ -167,19 +175,8 @@ class Evaluator:
         mesh, choice = self.mesh(grid)
         return {**self.numbers(grid, mesh), "surface_optical_depth": choice.optical_depth}
 
-    def surface(self, grid: DensityGrid) -> DensityGrid:
-        """The grid whose nodes the mesh is cut from (``mesh.source``)."""
-        return self.view(grid) if self.ctx.cfg.mesh.source == "marched" else grid
-
-    def level(self, grid: DensityGrid) -> LevelChoice:
-        """The surface optical depth of ``grid``'s mesh by the configured rule."""
-        m = self.ctx.cfg.mesh
-        return choose_level(m.rule, m.surface_optical_depth, m.fractions, self.model(),
-                            self.view(grid), self.surface(grid), grid.voxel_size,
-                            self.ctx.frames)
-
     def mesh(self, grid: DensityGrid) -> tuple[trimesh.Trimesh, LevelChoice]:
-        """The fit's mesh: the level set of ``surface(grid)`` at the rule's optical depth
+        """The fit's mesh: the level set of ``mesh_field`` at the rule's optical depth
         (an extinction of ``optical_depth / h``, ``h`` the fit's voxel size).
 
         The last result is kept with the raw values it was cut from (the trainer
@@ -188,9 +185,13 @@ class Evaluator:
         """
         if self._last_mesh is not None and self._last_mesh[0] is grid.raw:
             return self._last_mesh[1:]
-        choice = self.level(grid)
+        m = self.ctx.cfg.mesh
+        view = self.view(grid)
+        surface = mesh_field(self.ctx.cfg, grid, view)
+        choice = choose_level(m.rule, m.surface_optical_depth, m.fractions, self.model(), view,
+                              surface, grid.voxel_size, self.ctx.frames)
         level = density_level(grid.voxel_size, choice.optical_depth)
-        mesh = extract(self.surface(grid).sigma_numpy(), grid.bounds, level)
+        mesh = extract(surface.sigma_numpy(), grid.bounds, level)
         self._last_mesh = (grid.raw, mesh, choice)
         return mesh, choice
 
