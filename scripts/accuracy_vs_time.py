@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """What accuracy costs in time: sweep the knobs of a fit and draw the frontier.
 
-    python scripts/accuracy_vs_time.py                 # the full sweep (about 90 min here)
+    python scripts/accuracy_vs_time.py                 # the full sweep (about 2 h here)
     python scripts/accuracy_vs_time.py --quick         # a small sweep (a few minutes)
     python scripts/accuracy_vs_time.py --anytime       # IoU vs time within one fit per preset
 
@@ -88,14 +88,24 @@ def full_sweep() -> list[tuple[str, str, dict]]:
     return runs
 
 
-def small_sweep() -> list[tuple[str, str, dict]]:
-    """The sweep for the other scenes: the knobs that mattered on the bunny."""
+def small_sweep(lights: int = 1) -> list[tuple[str, str, dict]]:
+    """The sweep for the other scenes: the knobs that mattered on the bunny.
+
+    With several lights the default already fits 96 px images without the area step
+    (``fit.config.SEVERAL_LIGHTS``), so those two rows would repeat the base: they
+    become the one-light values instead (64 px, ``area_step = 0.1``).
+    """
     keep = {("base", "default"), ("resolution", "16"), ("resolution", "64"),
             ("iterations", "x0.5"), ("iterations", "x2"), ("image_size", "32"),
             ("image_size", "96"), ("views", "25"), ("shadow_test", "depth"), ("seed", "1"),
             ("seed", "2"), ("preset", "quick"), ("preset", "best"), ("stages", "2"),
             ("area_step", "0"), ("supersample", "1")}
-    return [r for r in full_sweep() if (r[0], r[1]) in keep]
+    runs = [r for r in full_sweep() if (r[0], r[1]) in keep]
+    if lights > 1:
+        one_light = {("image_size", "96"): ("image_size", "64", {"data": {"image_size": 64}}),
+                     ("area_step", "0"): ("area_step", "0.1", {"reg": {"area_step": 0.1}})}
+        runs = [one_light.get((r[0], r[1]), r) for r in runs]
+    return runs
 
 
 def quick_sweep() -> list[tuple[str, str, dict]]:
@@ -104,14 +114,24 @@ def quick_sweep() -> list[tuple[str, str, dict]]:
             ("shadow_test", "depth", {"shadow_test": "depth"})]
 
 
-def run_one(scene: str, preset: str, overrides: dict, run: Path) -> dict | None:
+def scene_lights(scene: str) -> int:
+    """Number of lights in ``scenes/SCENE.xml`` (the presets depend on it)."""
+    from shadowcarve.backend import init
+
+    init("cpu")
+    from shadowcarve.scene.loader import load_scene
+
+    return len(load_scene(f"scenes/{scene}.xml").lights)
+
+
+def run_one(scene: str, preset: str, overrides: dict, run: Path, lights: int = 1) -> dict | None:
     """Fit ``scene`` with ``preset`` + ``overrides`` into ``run`` (reused when already done)."""
     run.mkdir(parents=True, exist_ok=True)
     config = run / "overrides.toml"
     config.write_text(tomli_w.dumps(overrides))
-    # The stamp is the whole resolved configuration, so that a run made before the
-    # package's defaults changed is not reused.
-    wanted = tomli_w.dumps(to_dict(resolve(preset, config)))
+    # The stamp is the whole resolved configuration, as the fit will resolve it, so that
+    # a run made before the package's defaults changed is not reused.
+    wanted = tomli_w.dumps(to_dict(resolve(preset, config, lights=lights)))
     stamp, metrics_file = run / "sweep.toml", run / "metrics.json"
     if stamp.is_file() and stamp.read_text() == wanted and metrics_file.is_file():
         return json.loads(metrics_file.read_text())
@@ -196,12 +216,13 @@ def sweep(args) -> list[dict]:
     preset = "quick" if args.quick else "default"
     rows = []
     for scene in args.scenes:
+        lights = scene_lights(scene)
         runs = quick_sweep() if args.quick else \
-            (full_sweep() if scene == args.scenes[0] else small_sweep())
+            (full_sweep() if scene == args.scenes[0] else small_sweep(lights))
         for knob, value, overrides in runs:
             # A "preset" row is that preset as it is; every other row changes one knob.
             m = run_one(scene, value if knob == "preset" else preset, overrides,
-                        Path(args.out) / scene / f"{knob}={value}")
+                        Path(args.out) / scene / f"{knob}={value}", lights)
             if m is not None:
                 rows.append(row(scene, knob, value, m))
                 print(f"{scene} {knob}={value}: IoU {rows[-1]['volumetric_iou']:.3f} in "
@@ -214,7 +235,8 @@ def anytime(args) -> list[dict]:
     rows = []
     for preset in args.presets:
         run = Path(args.out) / "anytime" / preset
-        m = run_one(args.scenes[0], preset, {"eval_every": args.eval_every}, run)
+        m = run_one(args.scenes[0], preset, {"eval_every": args.eval_every}, run,
+                    scene_lights(args.scenes[0]))
         if m is None:
             continue
         carve_s = m["time"]["carve_s"]
@@ -265,7 +287,8 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="a small sweep (quick preset)")
     parser.add_argument("--anytime", action="store_true", help="anytime curves instead of the sweep")
     parser.add_argument("--scenes", nargs="+", default=None,
-                        help="scenes (default: bunny cuboid eccv; the first gets every knob)")
+                        help="scenes (default: bunny bunny_lights8 cuboid eccv; the first gets every "
+                             "knob)")
     parser.add_argument("--presets", nargs="+", default=["quick", "default", "best"])
     parser.add_argument("--eval-every", type=int, default=25)
     parser.add_argument("--out", default="runs/accuracy_vs_time", help="folder of the runs")
@@ -273,7 +296,7 @@ def main() -> int:
                         help="where the CSV and PNG go (default docs/, with --quick OUT)")
     args = parser.parse_args()
     args.scenes = args.scenes or (["bunny"] if args.quick or args.anytime
-                                  else ["bunny", "cuboid", "eccv"])
+                                  else ["bunny", "bunny_lights8", "cuboid", "eccv"])
     docs = Path(args.docs or (args.out if args.quick else "docs"))
     if args.anytime:
         rows = anytime(args)

@@ -34,6 +34,27 @@ def test_every_sweep_configuration_is_a_valid_config():
         merge(PRESETS["default"], overrides, f"{knob}={value}")
 
 
+def test_sweep_with_several_lights_changes_what_the_preset_already_does():
+    """With several lights the default is 96 px without the area step, so those rows
+    would repeat the base; they become the one-light values, and every row differs."""
+    from shadowcarve.fit.config import resolve, to_dict
+
+    avt = load("accuracy_vs_time")
+    one, several = avt.small_sweep(1), avt.small_sweep(8)
+    names = [f"{k}={v}" for k, v, _ in several]
+    assert len(several) == len(one)
+    assert "image_size=64" in names and "area_step=0.1" in names
+    assert "image_size=96" not in names and "area_step=0" not in names
+    base = to_dict(resolve("default", lights=8))
+    for knob, value, overrides in several:
+        if knob in ("base", "preset", "seed"):
+            continue
+        from shadowcarve.fit.config import merge
+
+        changed = to_dict(merge(resolve("default", lights=8), overrides, knob))
+        assert changed != base, f"{knob}={value} repeats the base"
+
+
 def test_quick_sweep_runs_end_to_end(tmp_path):
     done = subprocess.run([sys.executable, "scripts/accuracy_vs_time.py", "--quick",
                            "--scenes", "cuboid", "--out", str(tmp_path)],
