@@ -91,9 +91,10 @@ def full_sweep() -> list[tuple[str, str, dict]]:
 def small_sweep(lights: int = 1) -> list[tuple[str, str, dict]]:
     """The sweep for the other scenes: the knobs that mattered on the bunny.
 
-    With several lights the default already fits 96 px images without the area step
-    (``fit.config.SEVERAL_LIGHTS``), so those two rows would repeat the base: they
-    become the one-light values instead (64 px, ``area_step = 0.1``).
+    With several lights the default already fits 96 px images without the area step,
+    marched as they are (``fit.config.SEVERAL_LIGHTS``), so those three rows would repeat
+    the base: they become the one-light values instead (64 px, ``area_step = 0.1``,
+    ``supersample = 2``).
     """
     keep = {("base", "default"), ("resolution", "16"), ("resolution", "64"),
             ("iterations", "x0.5"), ("iterations", "x2"), ("image_size", "32"),
@@ -103,7 +104,8 @@ def small_sweep(lights: int = 1) -> list[tuple[str, str, dict]]:
     runs = [r for r in full_sweep() if (r[0], r[1]) in keep]
     if lights > 1:
         one_light = {("image_size", "96"): ("image_size", "64", {"data": {"image_size": 64}}),
-                     ("area_step", "0"): ("area_step", "0.1", {"reg": {"area_step": 0.1}})}
+                     ("area_step", "0"): ("area_step", "0.1", {"reg": {"area_step": 0.1}}),
+                     ("supersample", "1"): ("supersample", "2", {"model": {"supersample": 2}})}
         runs = [one_light.get((r[0], r[1]), r) for r in runs]
     return runs
 

@@ -73,8 +73,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
     cfg = resolve(args.preset, args.config, flags, lights=lights)
     if lights > 1 and args.preset in SEVERAL_LIGHTS:
         print(f"note: the dataset has {lights} lights, so preset {args.preset!r} fits with "
-              f"[data] image_size = {cfg.data.image_size} and [reg] area_step = "
-              f"{cfg.reg.area_step:g} (fit.config.SEVERAL_LIGHTS; --config overrides it)",
+              f"[data] image_size = {cfg.data.image_size}, [reg] area_step = "
+              f"{cfg.reg.area_step:g} and [model] supersample = {cfg.model.supersample} "
+              f"(fit.config.SEVERAL_LIGHTS; --config overrides it)",
               file=sys.stderr)
     out = Path(args.out) if args.out else _fresh_run_dir(Path(args.input))
     columns = (TextColumn("[bold]{task.description}"), BarColumn(),

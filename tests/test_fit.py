@@ -170,8 +170,9 @@ def test_config_precedence(tmp_path):
 
 def test_presets_for_several_lights(tmp_path):
     one, several = resolve("default"), resolve("default", lights=8)
-    assert (one.data.image_size, one.reg.area_step) == (64, 0.1)
-    assert (several.data.image_size, several.reg.area_step) == (96, 0.0)
+    assert (one.data.image_size, one.reg.area_step, one.model.supersample) == (64, 0.1, 2)
+    assert (several.data.image_size, several.reg.area_step, several.model.supersample) == \
+        (96, 0.0, 1)
     assert several.stages == one.stages and resolve("quick", lights=8) == resolve("quick")
     toml = tmp_path / "c.toml"
     toml.write_text("[data]\nimage_size = 64\n")  # the file still beats the preset
@@ -187,6 +188,7 @@ def test_cli_says_when_the_preset_is_for_several_lights(tiny, tmp_path, capsys):
     assert main(["fit", str(several), "--config", str(toml), "--out", str(tmp_path / "a")]) == 0
     err = capsys.readouterr().err
     assert "the dataset has 8 lights" in err and "image_size = 96" in err
+    assert "supersample = 1" in err
     assert "image_size = 96" in (tmp_path / "a" / "config.toml").read_text()
     assert main(["fit", str(tiny), "--config", str(toml), "--out", str(tmp_path / "b")]) == 0
     assert "the dataset has" not in capsys.readouterr().err

@@ -35,8 +35,9 @@ def test_every_sweep_configuration_is_a_valid_config():
 
 
 def test_sweep_with_several_lights_changes_what_the_preset_already_does():
-    """With several lights the default is 96 px without the area step, so those rows
-    would repeat the base; they become the one-light values, and every row differs."""
+    """With several lights the default is 96 px without the area step and without the
+    supersampled march, so those rows would repeat the base; they become the one-light
+    values, and every row differs."""
     from shadowcarve.fit.config import resolve, to_dict
 
     avt = load("accuracy_vs_time")
@@ -45,6 +46,7 @@ def test_sweep_with_several_lights_changes_what_the_preset_already_does():
     assert len(several) == len(one)
     assert "image_size=64" in names and "area_step=0.1" in names
     assert "image_size=96" not in names and "area_step=0" not in names
+    assert "supersample=2" in names and "supersample=1" not in names
     base = to_dict(resolve("default", lights=8))
     for knob, value, overrides in several:
         if knob in ("base", "preset", "seed"):

@@ -206,10 +206,16 @@ PRESETS: dict[str, FitConfig] = {
 #: one-light ambiguity (volumetric IoU fell on 5 of 8 one-light scenes at 96 px) and the
 #: step is what keeps it solid (docs/accuracy_vs_time.md, section 7). With the mesh cut
 #: as today (docs/results.md): bunny_lights8 0.869 / 0.0079 / 0.730 -> 0.892 / 0.0066 /
-#: 0.815, bunny_onecam 0.820 / 0.0107 / 0.607 -> 0.836 / 0.0117 / 0.689.
+#: 0.815, bunny_onecam 0.820 / 0.0107 / 0.607 -> 0.836 / 0.0117 / 0.689. Since the
+#: eleventh session such fits also march the grid as it is (``supersample = 1``): the
+#: same or better shapes in about 60 % of the time (bunny_lights8 0.899 / 0.0062 / 0.838,
+#: bunny_onecam 0.838 / 0.0110 / 0.676, the test's 8-light sphere 0.943 against 0.944),
+#: where the one-light bunny loses with it (0.767 -> 0.743; accuracy_vs_time.md, section 1).
 SEVERAL_LIGHTS: dict[str, dict] = {
-    "default": {"data": {"image_size": 96}, "reg": {"area_step": 0.0}},
-    "best": {"data": {"image_size": 96}, "reg": {"area_step": 0.0}},
+    "default": {"data": {"image_size": 96}, "reg": {"area_step": 0.0},
+                "model": {"supersample": 1}},
+    "best": {"data": {"image_size": 96}, "reg": {"area_step": 0.0},
+             "model": {"supersample": 1}},
 }
 
 
