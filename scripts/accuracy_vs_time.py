@@ -117,13 +117,15 @@ def quick_sweep() -> list[tuple[str, str, dict]]:
 
 
 def scene_lights(scene: str) -> int:
-    """Number of lights in ``scenes/SCENE.xml`` (the presets depend on it)."""
+    """Number of lights in the dataset of ``scenes/SCENE.xml``, found (or synthesised) the
+    way ``shadowcarve fit`` finds it, since the presets depend on it."""
     from shadowcarve.backend import init
 
     init("cpu")
-    from shadowcarve.scene.loader import load_scene
+    from shadowcarve.data.dataset import load_dataset
+    from shadowcarve.fit.pipeline import resolve_dataset
 
-    return len(load_scene(f"scenes/{scene}.xml").lights)
+    return len(load_dataset(resolve_dataset(Path(f"scenes/{scene}.xml"))).lights)
 
 
 def run_one(scene: str, preset: str, overrides: dict, run: Path, lights: int = 1) -> dict | None:
@@ -235,10 +237,10 @@ def sweep(args) -> list[dict]:
 def anytime(args) -> list[dict]:
     """IoU against the ground truth at checkpoints within one fit per preset."""
     rows = []
+    lights = scene_lights(args.scenes[0])
     for preset in args.presets:
         run = Path(args.out) / "anytime" / preset
-        m = run_one(args.scenes[0], preset, {"eval_every": args.eval_every}, run,
-                    scene_lights(args.scenes[0]))
+        m = run_one(args.scenes[0], preset, {"eval_every": args.eval_every}, run, lights)
         if m is None:
             continue
         carve_s = m["time"]["carve_s"]

@@ -38,7 +38,7 @@ def test_sweep_with_several_lights_changes_what_the_preset_already_does():
     """With several lights the default is 96 px without the area step and without the
     supersampled march, so those rows would repeat the base; they become the one-light
     values, and every row differs."""
-    from shadowcarve.fit.config import resolve, to_dict
+    from shadowcarve.fit.config import merge, resolve, to_dict
 
     avt = load("accuracy_vs_time")
     one, several = avt.small_sweep(1), avt.small_sweep(8)
@@ -47,13 +47,12 @@ def test_sweep_with_several_lights_changes_what_the_preset_already_does():
     assert "image_size=64" in names and "area_step=0.1" in names
     assert "image_size=96" not in names and "area_step=0" not in names
     assert "supersample=2" in names and "supersample=1" not in names
-    base = to_dict(resolve("default", lights=8))
+    default = resolve("default", lights=8)
+    base = to_dict(default)
     for knob, value, overrides in several:
         if knob in ("base", "preset", "seed"):
             continue
-        from shadowcarve.fit.config import merge
-
-        changed = to_dict(merge(resolve("default", lights=8), overrides, knob))
+        changed = to_dict(merge(default, overrides, knob))
         assert changed != base, f"{knob}={value} repeats the base"
 
 

@@ -211,12 +211,10 @@ PRESETS: dict[str, FitConfig] = {
 #: same or better shapes in about 60 % of the time (bunny_lights8 0.899 / 0.0062 / 0.838,
 #: bunny_onecam 0.838 / 0.0110 / 0.676, the test's 8-light sphere 0.943 against 0.944),
 #: where the one-light bunny loses with it (0.767 -> 0.743; accuracy_vs_time.md, section 1).
-SEVERAL_LIGHTS: dict[str, dict] = {
-    "default": {"data": {"image_size": 96}, "reg": {"area_step": 0.0},
-                "model": {"supersample": 1}},
-    "best": {"data": {"image_size": 96}, "reg": {"area_step": 0.0},
-             "model": {"supersample": 1}},
-}
+_SEVERAL_LIGHTS_CHANGES = {"data": {"image_size": 96}, "reg": {"area_step": 0.0},
+                           "model": {"supersample": 1}}
+SEVERAL_LIGHTS: dict[str, dict] = {"default": _SEVERAL_LIGHTS_CHANGES,
+                                   "best": _SEVERAL_LIGHTS_CHANGES}
 
 
 def shadow_config(cfg: FitConfig, samples_per_voxel: float = 2.0):
