@@ -60,20 +60,32 @@ def final(res: int) -> list[tuple]:
     return DEFAULT[:-1] + [(res,) + DEFAULT[-1][1:]]
 
 
+def stage_counts(base: list[tuple]) -> list[list[tuple]]:
+    """Schedules of 1, 2, 3 and 4 stages that end like ``base``.
+
+    One to three stages keep ``base``'s total steps and first stage; the third stage is
+    the eleventh session's middle one (32³, 200 steps). Four stages are the three with
+    an 8³ stage of 100 steps before them. The one equal to ``base`` is the base row.
+    """
+    first, last = base[0], base[-1]
+    total = sum(it for _, _, it, _ in base)
+    middle = (32, 1.5, 200, 0.2)
+    three = [first, middle, last[:2] + (total - first[2] - middle[2], last[3])]
+    return [[last[:2] + (total, last[3])],
+            [first, last[:2] + (total - first[2], last[3])],
+            three,
+            [(8, 4.0, 100, 0.3)] + three]
+
+
 def full_sweep() -> list[tuple[str, str, dict]]:
     """(knob, value, overrides of the default preset), one knob at a time."""
-    last = DEFAULT[-1]
-    total = sum(it for _, _, it, _ in DEFAULT)
     runs = [("base", "default", {})]
     runs += [("resolution", str(r), {"stages": stages(final(r))}) for r in (16, 32, 64)]
     runs += [("samples_per_voxel", str(s), {"stages": stages(DEFAULT, spv=s)}) for s in (1.0, 4.0)]
     runs += [("iterations", f"x{s:g}", {"stages": stages(DEFAULT, scale=s)})
              for s in (0.25, 0.5, 2.0)]
-    # One and two stages keep the total number of steps and end like the default.
-    runs += [("stages", "1", {"stages": stages([(last[0], last[1], total, last[3])])}),
-             ("stages", "2", {"stages": stages([DEFAULT[0], (last[0], last[1],
-                                                             total - DEFAULT[0][2], last[3])])}),
-             ("stages", "4", {"stages": stages([(8, 4.0, 100, 0.3)] + DEFAULT)})]
+    runs += [("stages", str(len(spec)), {"stages": stages(spec)})
+             for spec in stage_counts(DEFAULT) if spec != DEFAULT]
     runs += [("views", str(v), {"data": {"views": v}}) for v in (12, 25, 50)]
     runs += [("image_size", str(s), {"data": {"image_size": s}}) for s in (32, 48, 96, 128)]
     # 16384 rays per batch is the best preset (the preset=best row).
@@ -99,7 +111,7 @@ def small_sweep(lights: int = 1) -> list[tuple[str, str, dict]]:
     keep = {("base", "default"), ("resolution", "16"), ("resolution", "64"),
             ("iterations", "x0.5"), ("iterations", "x2"), ("image_size", "32"),
             ("image_size", "96"), ("views", "25"), ("shadow_test", "depth"), ("seed", "1"),
-            ("seed", "2"), ("preset", "quick"), ("preset", "best"), ("stages", "2"),
+            ("seed", "2"), ("preset", "quick"), ("preset", "best"), ("stages", "3"),
             ("area_step", "0"), ("supersample", "1")}
     runs = [r for r in full_sweep() if (r[0], r[1]) in keep]
     if lights > 1:

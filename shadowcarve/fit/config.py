@@ -180,17 +180,18 @@ class FitConfig:
 
 
 # Set from the measurements in docs/accuracy_vs_time.md and docs/fit.md (presets):
-# quick is the first two stages with 60 steps at 32^3 (48 px images, 32^3 carving).
+# quick is 16^3 then 60 steps at 32^3 (48 px images, 32^3 carving).
 # default ends with a long 48^3 stage: upsampling a converged 32^3 fit first costs
 # mask agreement (bunny_lights8: held-out mask IoU 0.798 -> 0.766 before any step), so
 # a short finer stage (150 steps) ended below the 32^3 fit, and only ~300+ steps at
-# 48^3 win it back and go past it (400 steps: IoU 0.857 -> 0.877, Chamfer 0.0086 ->
-# 0.0073, F 0.686 -> 0.758 on bunny_lights8; the bunny 0.703 -> 0.707). 64^3 after
-# 32^3 was still below after 400 steps. best is default with twice the rays per step.
-# Both carve at 32^3 (48^3 until the ninth session): the looser hull the fit starts from
-# and stays in let the one-light bunny stay solid (0.722 / 0.0247 / 0.476 -> 0.758 /
-# 0.0152 / 0.517, docs/results.md); the 8-light bunny did not change (0.880 -> 0.878).
-_DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 200, 0.2), Stage(48, 1.0, 400, 0.2))
+# 48^3 win it back and go past it. Since the twelfth session it goes from 16^3 straight
+# to 48^3 (600 steps there instead of 200 at 32^3 and 400 at 48^3): Chamfer distance the
+# same or lower on 9 of the 10 bundled scenes, the bunny 0.767 / 0.0153 / 0.501 ->
+# 0.771 / 0.0145 / 0.509 (better on each of three seeds), ten-scene IoU unchanged
+# (0.713), for about 25 % more time (docs/results.md). best is default with twice the
+# rays per step. Both carve at 32^3 (48^3 until the ninth session): the looser hull the
+# fit starts from and stays in let the one-light bunny stay solid (docs/results.md).
+_DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(48, 1.0, 600, 0.2))
 PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(image_size=48), carve=CarveConfig(resolution=32),
                        stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),
