@@ -245,14 +245,17 @@ def test_mesh_level_follows_the_configured_rule(tiny, tmp_path):
     assert base["level"]["rule"] == "fixed" and base["surface_optical_depth"] == SURFACE_OPTICAL_DEPTH
     # The mesh is the level set of the marched field, which density.vol holds.
     bounds = Bounds.from_json(base["bounds"])
-    marched = extract(read_vol(tmp_path / "a" / "density.vol"), bounds, base["density_level"])
+    pairs = shrunk("quick").mesh.smooth_pairs
+    assert pairs > 0
+    marched = extract(read_vol(tmp_path / "a" / "density.vol"), bounds, base["density_level"],
+                      smooth_pairs=pairs)
     mesh = trimesh.load(tmp_path / "a" / "mesh.ply", force="mesh")
     assert len(mesh.faces) > 100 and mesh.volume == pytest.approx(marched.volume, rel=1e-6)
     nodes = run_fit(tiny, tmp_path / "n", merge(shrunk("quick"), {"mesh": {"source": "nodes"}},
                                                 "test"))
     assert nodes["level"]["source"] == "nodes"
     with np.load(tmp_path / "n" / "density.npz") as saved:
-        cut = extract(saved["sigma"], bounds, nodes["density_level"])
+        cut = extract(saved["sigma"], bounds, nodes["density_level"], smooth_pairs=pairs)
     assert trimesh.load(tmp_path / "n" / "mesh.ply", force="mesh").volume == \
         pytest.approx(cut.volume, rel=1e-6)
     assert abs(cut.volume - marched.volume) > 1e-3 * marched.volume

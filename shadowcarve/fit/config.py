@@ -149,6 +149,13 @@ class MeshConfig:
     fractions: tuple = (1.0, 0.5, 0.25, 0.1)
     """The ``silhouette`` rule's candidates, as fractions of ln 2 (one voxel absorbs
     half the light)."""
+    smooth_pairs: int = 10
+    """Taubin smoothing of the cut mesh, in shrink-and-inflate pairs (``fit.mesh.
+    taubin_smooth``), for the fit's mesh and the carving baseline's alike; 0: none. It
+    takes out the terracing of a cut through voxels (a voxelised sphere's area +7.9 %
+    -> +1.0 % at 32³, volume within 0.2 %). On the ten bundled scenes' fits (twelfth
+    session, docs/results.md) it moves the one-light scenes by under 0.001 IoU and
+    the several-light ones by +0.003-0.004 (docs/fit.md, step 5, has the sweep)."""
 
 
 @dataclass(frozen=True)

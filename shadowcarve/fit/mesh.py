@@ -3,7 +3,8 @@
 The density level is fixed by a rule, never picked per object: the surface is
 where one voxel length of density has a fixed optical depth,
 ``sigma * h = SURFACE_OPTICAL_DEPTH`` with ``h`` the fit's voxel size. Carved hulls (occupancy
-0/1) are cut at 0.5.
+0/1) are cut at 0.5. Either mesh can then be smoothed by Taubin's filter, which takes
+out the terracing of a cut through voxels without shrinking the shape.
 """
 
 from __future__ import annotations
@@ -21,6 +22,11 @@ from ..elements import Bounds
 #: of the candidates 0.05, 0.07, 0.1 and 0.15 (0.1 until the tenth session, when the
 #: mesh was still cut from the fit's nodes rather than the marched field).
 SURFACE_OPTICAL_DEPTH = 0.07
+
+#: Taubin's filter (1995): a shrinking Laplacian step of ``LAMBDA`` and an inflating one of
+#: ``MU`` per pair, so that smoothing leaves the volume about where it was (these are
+#: trimesh's and the paper's usual values, 1/LAMBDA - 1/MU about 0.11).
+TAUBIN_LAMBDA, TAUBIN_MU = 0.5, 0.53
 
 #: One voxel length absorbs half the light: the ``silhouette`` rule's reference level.
 HALF_ABSORBING = float(np.log(2.0))
@@ -44,12 +50,27 @@ def fill_cavities(volume: np.ndarray, level: float) -> np.ndarray:
     return out
 
 
+def taubin_smooth(mesh: trimesh.Trimesh, pairs: int) -> trimesh.Trimesh:
+    """``mesh`` after ``pairs`` Taubin steps (a shrinking and an inflating Laplacian step each).
+
+    A copy; the input is left as it is. Topology does not change, only vertex positions.
+    """
+    out = mesh.copy()
+    if pairs > 0 and len(out.faces):
+        # trimesh alternates the two steps per iteration, so an odd count would end on a
+        # shrinking step; whole pairs keep the volume.
+        trimesh.smoothing.filter_taubin(out, lamb=TAUBIN_LAMBDA, nu=TAUBIN_MU,
+                                        iterations=2 * pairs)
+    return out
+
+
 def extract(volume: np.ndarray, bounds: Bounds, level: float,
-            fill: bool = True) -> trimesh.Trimesh:
+            fill: bool = True, smooth_pairs: int = 0) -> trimesh.Trimesh:
     """Marching cubes of a node grid ([z, y, x], texel centres) at ``level``, world coordinates.
 
     The volume is padded with one layer below the level so the surface closes at
-    the box's faces; with ``fill``, enclosed cavities are filled first. An empty
+    the box's faces; with ``fill``, enclosed cavities are filled first; with
+    ``smooth_pairs`` > 0 the mesh is then smoothed (``taubin_smooth``). An empty
     result is an empty mesh, not an error.
     """
     if fill:
@@ -68,4 +89,4 @@ def extract(volume: np.ndarray, bounds: Bounds, level: float,
     mesh = trimesh.Trimesh(world, faces[:, ::-1], process=True)
     if mesh.volume < 0:
         mesh.invert()
-    return mesh
+    return taubin_smooth(mesh, smooth_pairs) if smooth_pairs else mesh

@@ -191,7 +191,7 @@ class Evaluator:
         choice = choose_level(m.rule, m.surface_optical_depth, m.fractions, self.model(), view,
                               surface, grid.voxel_size, self.ctx.frames)
         level = density_level(grid.voxel_size, choice.optical_depth)
-        mesh = extract(surface.sigma_numpy(), grid.bounds, level)
+        mesh = extract(surface.sigma_numpy(), grid.bounds, level, smooth_pairs=m.smooth_pairs)
         self._last_mesh = (grid.raw, mesh, choice)
         return mesh, choice
 
@@ -228,7 +228,7 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
     hull = carve(frames, ds.lights, ds.receivers, bounds, cfg.carve.resolution,
                  cfg.carve.iterations)
     carve_s = time.perf_counter() - t_carve
-    carve_mesh = extract(hull.astype(np.float32), bounds, 0.5)
+    carve_mesh = extract(hull.astype(np.float32), bounds, 0.5, smooth_pairs=cfg.mesh.smooth_pairs)
     write_mesh_atomic(carve_mesh, out / "carve_mesh.ply")
     carve_grid = hull_grid(hull, bounds)
     metrics = {"input": str(source), "dataset": str(root), "method": cfg.method,
@@ -254,6 +254,7 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
         metrics["density_level"] = density_level(grid.voxel_size, choice.optical_depth)
         metrics["surface_optical_depth"] = choice.optical_depth
         metrics["level"] = {"rule": cfg.mesh.rule, "source": cfg.mesh.source,
+                            "smooth_pairs": cfg.mesh.smooth_pairs,
                             "silhouette_iou": choice.agreement}
     finish_outputs(ctx, evaluator, grid, mesh, carve_grid, carve_mesh, trainer,
                    metrics["density_level"])
