@@ -7,7 +7,7 @@
 
 For every run folder (its ``density.npz`` and ``metrics.json``) and every level
 ``sigma * h`` in ``--optical-depths`` (h the fitted grid's voxel size), cut from
-the field of the run's ``mesh.source``: the
+the field of the run's ``mesh.source`` and smoothed as its ``mesh.smooth_pairs`` says: the
 volumetric IoU, Chamfer distance and F-score of that cut against the dataset's
 ground truth (no refit). With ``--self-consistency`` also,
 without any ground truth, the agreement of the cut's silhouettes (ray-traced
@@ -63,8 +63,8 @@ def main() -> int:
     for run in map(Path, args.runs):
         ds, grid, cfg = load_run(run, check_files=False)
         sigma = mesh_field(cfg, grid).sigma_numpy()  # the field the run's mesh was cut from
-        meshes = [extract(sigma, grid.bounds, density_level(grid.voxel_size, tau))
-                  for tau in args.optical_depths]
+        meshes = [extract(sigma, grid.bounds, density_level(grid.voxel_size, tau),
+                          smooth_pairs=cfg.mesh.smooth_pairs) for tau in args.optical_depths]
         gt = GroundTruth(trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")) \
             if ds.gt_mesh_path else None
         sil = silhouettes(ds, grid, meshes, cfg) if args.self_consistency else None
