@@ -173,7 +173,10 @@ def test_presets_for_several_lights(tmp_path):
     assert (one.data.image_size, one.reg.area_step, one.model.supersample) == (64, 0.1, 2)
     assert (several.data.image_size, several.reg.area_step, several.model.supersample) == \
         (96, 0.0, 1)
-    assert several.stages == one.stages and resolve("quick", lights=8) == resolve("quick")
+    assert several.stages == one.stages
+    quick, quick8 = resolve("quick"), resolve("quick", lights=8)
+    assert (quick.data.image_size, quick8.data.image_size, quick8.model.supersample) == (48, 96, 1)
+    assert quick8.stages == quick.stages and quick8.carve == quick.carve
     toml = tmp_path / "c.toml"
     toml.write_text("[data]\nimage_size = 64\n")  # the file still beats the preset
     cfg = resolve("best", toml, lights=2)

@@ -25,7 +25,7 @@ class DataConfig:
     """Working image width in pixels (masks are box-filtered down to it; height keeps the
     aspect). Finer images raised every number with several lights (96 px: the 8-light
     bunny 0.877 -> 0.895 IoU) but lowered volumetric IoU on 5 of 8 one-light scenes
-    (docs/accuracy_vs_time.md, section 7), so ``default`` and ``best`` use 96 with several
+    (docs/accuracy_vs_time.md, section 7), so every preset uses 96 with several
     lights (``SEVERAL_LIGHTS``)."""
     holdout_every: int = 10
     """Every n-th camera (all its frames) is held out for evaluation; 0 holds out none."""
@@ -101,7 +101,7 @@ class RegConfig:
     RMS (``regularizers.surface_area_step``): the surface moves, space where the area
     does not change barely does. Against 0: volumetric IoU up on the bunny (0.707 ->
     0.722), the 8-light bunny and the torus (0.697 -> 0.755), at some cost in held-out mask
-    IoU (docs/fit.md, regularisers). Off in ``default`` and ``best`` with several lights
+    IoU (docs/fit.md, regularisers). Off in every preset with several lights
     (``SEVERAL_LIGHTS``)."""
     hull: bool = True
     """Keep space that carving proved empty empty (the fit only acts inside the hull)."""
@@ -207,7 +207,7 @@ PRESETS: dict[str, FitConfig] = {
                       stages=_DEFAULT_STAGES),
 }
 
-#: What ``default`` and ``best`` change when the dataset has several lights (applied before
+#: What every preset changes when the dataset has several lights (applied before
 #: the ``--config`` file and the flags, so both still override it). With several lights
 #: the shadows pin the shape down, so finer targets give a finer shape and the surface-area
 #: step only biases it; with one light finer targets push the fit further along the
@@ -219,10 +219,13 @@ PRESETS: dict[str, FitConfig] = {
 #: same or better shapes in about 60 % of the time (bunny_lights8 0.899 / 0.0062 / 0.838,
 #: bunny_onecam 0.838 / 0.0110 / 0.676, the test's 8-light sphere 0.943 against 0.944),
 #: where the one-light bunny loses with it (0.767 -> 0.743; accuracy_vs_time.md, section 1).
+#: ``quick`` joined in the twelfth session: its 48 px images become 96 px, and it is better
+#: on all three numbers and no slower (bunny_lights8 0.789 / 0.0137 / 0.479 in 20 s ->
+#: 0.851 / 0.0092 / 0.670 in 18 s, bunny_onecam 0.651 / 0.0324 / 0.355 -> 0.769 / 0.0170 /
+#: 0.494; docs/fit.md, presets).
 _SEVERAL_LIGHTS_CHANGES = {"data": {"image_size": 96}, "reg": {"area_step": 0.0},
                            "model": {"supersample": 1}}
-SEVERAL_LIGHTS: dict[str, dict] = {"default": _SEVERAL_LIGHTS_CHANGES,
-                                   "best": _SEVERAL_LIGHTS_CHANGES}
+SEVERAL_LIGHTS: dict[str, dict] = {name: _SEVERAL_LIGHTS_CHANGES for name in PRESETS}
 
 
 def shadow_config(cfg: FitConfig, samples_per_voxel: float = 2.0):
