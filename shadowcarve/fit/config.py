@@ -194,8 +194,8 @@ class FitConfig:
 # 48^3 win it back and go past it. Since the twelfth session it goes from 16^3 straight
 # to 48^3 (600 steps there instead of 200 at 32^3 and 400 at 48^3): Chamfer distance the
 # same or lower on 9 of the 10 bundled scenes, the bunny 0.767 / 0.0153 / 0.501 ->
-# 0.771 / 0.0145 / 0.509 (better on each of three seeds), ten-scene IoU unchanged
-# (0.713), for about 25 % more time (docs/results.md). best is default with twice the
+# 0.771 / 0.0145 / 0.509 (better on each of three seeds), ten-scene IoU 0.7134 ->
+# 0.7138, for about 25 % more time (docs/results.md). best is default with twice the
 # rays per step. Both carve at 32^3 (48^3 until the ninth session): the looser hull the
 # fit starts from and stays in let the one-light bunny stay solid (docs/results.md).
 _DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(48, 1.0, 600, 0.2))

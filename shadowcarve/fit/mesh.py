@@ -24,8 +24,9 @@ from ..elements import Bounds
 SURFACE_OPTICAL_DEPTH = 0.07
 
 #: Taubin's filter (1995): a shrinking Laplacian step of ``LAMBDA`` and an inflating one of
-#: ``MU`` per pair, so that smoothing leaves the volume about where it was (these are
-#: trimesh's and the paper's usual values, 1/LAMBDA - 1/MU about 0.11).
+#: ``MU`` per pair, so that smoothing leaves the volume about where it was. Its pass-band,
+#: 1/LAMBDA - 1/MU = 0.11, is just above the 0.01-0.1 the paper suggests; these values
+#: were not tuned (only the number of pairs was, docs/fit.md step 5).
 TAUBIN_LAMBDA, TAUBIN_MU = 0.5, 0.53
 
 #: One voxel length absorbs half the light: the ``silhouette`` rule's reference level.
