@@ -34,10 +34,10 @@ def test_every_sweep_configuration_is_a_valid_config():
         merge(PRESETS["default"], overrides, f"{knob}={value}")
 
 
-def test_sweep_with_several_lights_changes_what_the_preset_already_does():
+def test_no_sweep_row_repeats_the_base():
     """With several lights the default is 96 px without the area step and without the
     supersampled march, so those rows would repeat the base; they become the one-light
-    values, and every row differs."""
+    values, and every row differs. With one light every row of the full sweep differs too."""
     from shadowcarve.fit.config import merge, resolve, to_dict
 
     avt = load("accuracy_vs_time")
@@ -54,6 +54,16 @@ def test_sweep_with_several_lights_changes_what_the_preset_already_does():
             continue
         changed = to_dict(merge(default, overrides, knob))
         assert changed != base, f"{knob}={value} repeats the base"
+    # The bunny's full sweep with one light: no row repeats the default either (its
+    # stage-count rows are built around whatever the default's schedule is).
+    default = resolve("default")
+    base = to_dict(default)
+    rows = avt.full_sweep()
+    assert {v for k, v, _ in rows if k == "stages"} == {"1", "3", "4"}
+    for knob, value, overrides in rows:
+        if knob not in ("base", "preset", "seed"):
+            changed = to_dict(merge(default, overrides, knob))
+            assert changed != base, f"{knob}={value} repeats the base"
 
 
 def test_quick_sweep_runs_end_to_end(tmp_path):
