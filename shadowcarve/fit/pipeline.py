@@ -233,6 +233,7 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
     carve_grid = hull_grid(hull, bounds)
     metrics = {"input": str(source), "dataset": str(root), "method": cfg.method,
                "bounds": bounds.to_json(), "bounds_from": bounds_from,
+               "smooth_pairs": cfg.mesh.smooth_pairs,  # both meshes, either method
                "carve": evaluator.numbers(carve_grid, carve_mesh, fitted=False)}
 
     if cfg.method == "carve":
@@ -254,7 +255,6 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
         metrics["density_level"] = density_level(grid.voxel_size, choice.optical_depth)
         metrics["surface_optical_depth"] = choice.optical_depth
         metrics["level"] = {"rule": cfg.mesh.rule, "source": cfg.mesh.source,
-                            "smooth_pairs": cfg.mesh.smooth_pairs,
                             "silhouette_iou": choice.agreement}
     finish_outputs(ctx, evaluator, grid, mesh, carve_grid, carve_mesh, trainer,
                    metrics["density_level"])

@@ -101,6 +101,7 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
     for label, key in rows:
         if key in fit or key in carve:
             lines.append(f"| {label} | {format_metric(fit.get(key, '—'))} | {format_metric(carve.get(key, '—'))} |")
+    level = metrics.get("level", {})
     lines += ["", f"Wall time: {metrics['time']['total_s']:.1f} s in total "
               f"(carving {metrics['time']['carve_s']:.1f} s; stages "
               + ", ".join(f"{t:.1f}" for t in metrics["time"]["stages_s"]) + " s). "
@@ -108,9 +109,9 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
               (f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. "
               f"Mesh density level: sigma = {metrics['density_level']:.3g} (one voxel's "
               f"optical depth {metrics.get('surface_optical_depth', SURFACE_OPTICAL_DEPTH):.3g}, "
-              f"{metrics.get('level', {}).get('rule', 'fixed')} rule, cut from the "
-              f"{metrics.get('level', {}).get('source', 'nodes')} field, then "
-              f"{metrics.get('level', {}).get('smooth_pairs', 0)} Taubin smoothing pairs)."), ""]
+              f"{level.get('rule', 'fixed')} rule, cut from the "
+              f"{level.get('source', 'nodes')} field, then "
+              f"{metrics.get('smooth_pairs', 0)} Taubin smoothing pairs)."), ""]
     lines += [f"![{Path(img).stem}]({img})" for img in images]
     lines += ["", "## Configuration", "", "```toml", cfg_text.strip(), "```", ""]
     path.write_text("\n".join(lines))
