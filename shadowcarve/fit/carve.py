@@ -32,6 +32,7 @@ from scipy import ndimage
 
 from ..elements import Bounds, Light, Receiver
 from ..model.grid import DensityGrid
+from ..model.jit import bool_array, float_array, point_array, vector_array
 from ..model.lightmap import DeepShadowMap
 from ..model.rays import box_interval, receiver_hit
 from .frames import FrameSet
@@ -209,16 +210,14 @@ def _evidence_rays(frames: FrameSet, sel: np.ndarray, receivers, lit_px, dark_px
     Returns ``(origin, direction, t_receiver, dark, floor_point, lit_floor)`` as JIT
     arrays: every round marches the same rays, so they are not rebuilt per round.
     """
-    import mitsuba as mi
 
     origins, directions = frames.rays()
     pix = (frames.frame_camera[sel, None] * frames.n_pixels + np.arange(frames.n_pixels)).ravel()
-    o = mi.Point3f(*origins[pix].T.astype(np.float32))
-    d = mi.Vector3f(*directions[pix].T.astype(np.float32))
+    o, d = point_array(origins[pix]), vector_array(directions[pix])
     t_recv, _ = receiver_hit(o, d, receivers)
     floor_points = dr.fma(d, dr.select(dr.isfinite(t_recv), t_recv, 0.0), o)
-    lit_floor = mi.Bool(lit_px[sel].ravel()) & dr.isfinite(t_recv)
-    rays = (o, d, t_recv, mi.Bool(dark_px[sel].ravel()), floor_points, lit_floor)
+    lit_floor = bool_array(lit_px[sel]) & dr.isfinite(t_recv)
+    rays = (o, d, t_recv, bool_array(dark_px[sel]), floor_points, lit_floor)
     dr.eval(rays)
     return rays
 
@@ -234,7 +233,7 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
 
     grid = DensityGrid(bounds, res)
     frames = frames.coarsened(pixel_factor(frames, bounds, grid.voxel_size))
-    coverage = mi.Float(frames.masks.ravel())
+    coverage = float_array(frames.masks)
     inside = dr.full(mi.Bool, True, res**3)
     n_cameras = len(np.unique(frames.frame_camera[frames.train]))
     lights_for_volume = np.unique(frames.frame_light[frames.train]) \

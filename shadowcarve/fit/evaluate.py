@@ -8,6 +8,7 @@ import numpy as np
 from ..cameras import pixel_rays
 from ..data.dataset import Dataset
 from ..model.grid import DensityGrid
+from ..model.jit import point_array, vector_array
 from ..model.shadow import ShadowModel
 from .metrics import mask_metrics
 
@@ -41,7 +42,6 @@ def predict_frames(model: ShadowModel, grid: DensityGrid, ds: Dataset,
     Frames lit by the same light are predicted together (every ray is independent
     given the light, so the values are those of predicting each frame alone).
     """
-    import mitsuba as mi
 
     out: dict[int, np.ndarray] = {}
     with dr.suspend_grad():
@@ -49,7 +49,7 @@ def predict_frames(model: ShadowModel, grid: DensityGrid, ds: Dataset,
         for light, batch in _batches(ds, indices):
             rays = [pixel_rays(ds.frames[i].intrinsics, ds.frames[i].c2w) for i in batch]
             o, d = (np.concatenate(a).astype(np.float32) for a in zip(*rays))
-            pred = model.predict(grid, sigma, light, mi.Point3f(*o.T), mi.Vector3f(*d.T), 0.5)
+            pred = model.predict(grid, sigma, light, point_array(o), vector_array(d), 0.5)
             flat, start = np.asarray(pred.shadow), 0
             for i in batch:
                 intr = ds.frames[i].intrinsics

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..cameras import pixel_rays
 from ..model.grid import DensityGrid
+from ..model.jit import point_array, vector_array
 from ..model.shadow import ShadowModel
 from .frames import FrameSet
 from .mesh import HALF_ABSORBING, density_level, extract
@@ -69,8 +70,7 @@ def silhouettes(model: ShadowModel, view: DensityGrid, meshes, origins, directio
     """
     import mitsuba as mi
 
-    o = mi.Point3f(*origins.T.astype(np.float32))
-    d = mi.Vector3f(*directions.T.astype(np.float32))
+    o, d = point_array(origins), vector_array(directions)
     with dr.suspend_grad():
         seen = np.asarray(model.predict(view, view.sigma(), 0, o, d, 0.5).opacity) > 0.5
     hits = [np.asarray(mesh_scene(m).ray_intersect(mi.Ray3f(o, d)).is_valid())

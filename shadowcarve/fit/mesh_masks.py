@@ -16,6 +16,7 @@ import numpy as np
 import trimesh
 
 from ..elements import Light, Receiver
+from ..model.jit import bool_array, float_array, point_array, vector_array
 from .frames import FrameSet
 from .metrics import mesh_shape
 
@@ -57,8 +58,7 @@ def shadow_masks(scene, light: Light, origins: np.ndarray, directions: np.ndarra
 
     if not len(scene.shapes()):
         return np.zeros(len(origins), bool)
-    ray = mi.Ray3f(mi.Point3f(*origins.T.astype(np.float32)),
-                   mi.Vector3f(*directions.T.astype(np.float32)))
+    ray = mi.Ray3f(point_array(origins), vector_array(directions))
     si = scene.ray_intersect(ray)
     valid = np.asarray(si.is_valid(), bool)
     points = np.asarray(si.p, np.float64).reshape(3, -1).T
@@ -67,10 +67,9 @@ def shadow_masks(scene, light: Light, origins: np.ndarray, directions: np.ndarra
     # A surface is lit from the side the viewer is on (two-sided surfaces, as synth does).
     same_side = np.einsum("ij,ij->i", normals, to_light) * \
         np.einsum("ij,ij->i", normals, -directions) > 0
-    shadow_ray = si.spawn_ray(mi.Vector3f(*to_light.T.astype(np.float32)))
-    shadow_ray.maxt = mi.Float(np.where(np.isfinite(dist), dist * (1 - 1e-4), np.inf)
-                               .astype(np.float32))
-    occluded = np.asarray(scene.ray_test(shadow_ray, mi.Bool(valid & same_side)), bool)
+    shadow_ray = si.spawn_ray(vector_array(to_light))
+    shadow_ray.maxt = float_array(np.where(np.isfinite(dist), dist * (1 - 1e-4), np.inf))
+    occluded = np.asarray(scene.ray_test(shadow_ray, bool_array(valid & same_side)), bool)
     return valid & (~same_side | occluded | ~light.in_cone(to_light))
 
 

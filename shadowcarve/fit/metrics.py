@@ -18,6 +18,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from ..model.jit import float_array, point_array, uint_array, vector3
+
 #: Lattice points per axis for volumetric IoU.
 IOU_LATTICE = 96
 #: Surface samples per mesh for Chamfer distance and F-score.
@@ -32,8 +34,8 @@ def mesh_shape(mesh: trimesh.Trimesh):
 
     shape = mi.Mesh("m", len(mesh.vertices), len(mesh.faces))
     params = mi.traverse(shape)
-    params["vertex_positions"] = mi.Float(np.asarray(mesh.vertices, np.float32).ravel())
-    params["faces"] = mi.UInt32(np.asarray(mesh.faces, np.uint32).ravel())
+    params["vertex_positions"] = float_array(mesh.vertices)
+    params["faces"] = uint_array(mesh.faces)
     params.update()
     return shape
 
@@ -55,8 +57,7 @@ def inside_mesh(mesh: trimesh.Trimesh, points: np.ndarray, max_crossings: int = 
     # An irrational-ish direction avoids rays running exactly along edges or faces.
     direction = np.array([0.5773, 0.5774, 0.5773])
     direction /= np.linalg.norm(direction)
-    ray = mi.Ray3f(mi.Point3f(*points.T.astype(np.float32)),
-                   mi.Vector3f(*(float(x) for x in direction)))
+    ray = mi.Ray3f(point_array(points), vector3(direction))
     count = dr.zeros(mi.UInt32, len(points))
     active = dr.full(mi.Bool, True, len(points))
     for _ in range(max_crossings):

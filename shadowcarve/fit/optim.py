@@ -10,6 +10,8 @@ from __future__ import annotations
 import drjit as dr
 import numpy as np
 
+from ..model.jit import float_array
+
 
 class Adam:
     """Adam (Kingma and Ba) for one flat mi.Float parameter.
@@ -60,8 +62,6 @@ class Adam:
 
     @classmethod
     def from_state(cls, state: dict, beta1: float, beta2: float) -> "Adam":
-        import mitsuba as mi
-
         out = cls(len(state["m"]), beta1, beta2)
-        out.m, out.v, out.t = mi.Float(state["m"]), mi.Float(state["v"]), int(state["t"])
+        out.m, out.v, out.t = float_array(state["m"]), float_array(state["v"]), int(state["t"])
         return out

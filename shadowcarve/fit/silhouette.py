@@ -22,6 +22,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..elements import Bounds, Receiver
+from ..model.jit import float_array, point_array, vector_array
 from ..model.rays import receiver_hit
 from .carve import certain_pixels, hull_met
 from .frames import FrameSet
@@ -70,13 +71,11 @@ class FloorGrid:
 
 def _floor_rays(frames: FrameSet, sel: np.ndarray, receivers, occupied, bounds, res: int):
     """Floor points of the frames' pixels, whether they reach it, and whether through empty hull."""
-    import mitsuba as mi
 
     origins, directions = frames.rays()
     npx = frames.n_pixels
     pix = (frames.frame_camera[sel, None] * npx + np.arange(npx)).ravel()
-    o = mi.Point3f(*origins[pix].T.astype(np.float32))
-    d = mi.Vector3f(*directions[pix].T.astype(np.float32))
+    o, d = point_array(origins[pix]), vector_array(directions[pix])
     t_recv, _ = receiver_hit(o, d, receivers)
     met = hull_met(occupied, o, d, t_recv, bounds, res)
     t = np.asarray(t_recv)
@@ -90,14 +89,11 @@ def lit_by_empty_space(grid: FloorGrid, light, occupied, bounds: Bounds, res: in
 
     ``occupied`` is the hull (``res^3`` voxels) as an mi.Float of 0/1.
     """
-    import mitsuba as mi
 
-    points = grid.centres()
-    to_light, length = light.toward(points)
-    f32 = np.float32
-    met = hull_met(occupied, mi.Point3f(*points.T.astype(f32)),
-                   mi.Vector3f(*np.ascontiguousarray(to_light).T.astype(f32)),
-                   mi.Float(length.astype(f32)), bounds, res)
+    centres = grid.centres()
+    to_light, length = light.toward(centres)
+    met = hull_met(occupied, point_array(centres), vector_array(to_light), float_array(length),
+                   bounds, res)
     return ~np.asarray(met).reshape(grid.shape)
 
 
@@ -115,11 +111,10 @@ def object_pixels(frames: FrameSet, lights, receivers: list[Receiver], bounds: B
     out = np.zeros(frames.masks.shape, bool)
     if len(receivers) != 1:
         return out
-    import mitsuba as mi
 
     lit_px, dark_px = certain_pixels(frames.masks)
     grid = FloorGrid(receivers[0], bounds)
-    occupied, res = mi.Float(hull.ravel().astype(np.float32)), hull.shape[0]
+    occupied, res = float_array(hull), hull.shape[0]
     box = np.ones((3, 3))
     for light in np.unique(frames.frame_light[frames.train]):
         sel = np.flatnonzero(frames.train & (frames.frame_light == light))

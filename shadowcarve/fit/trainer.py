@@ -24,6 +24,7 @@ from scipy import ndimage
 
 from ..elements import Bounds, Light, Receiver
 from ..model.grid import DensityGrid
+from ..model.jit import float_array, point_array, uint_array, vector_array
 from ..model.shadow import ShadowModel
 from . import regularizers
 from .config import FitConfig, Stage, shadow_config
@@ -76,21 +77,16 @@ class Trainer:
     def __init__(self, frames: FrameSet, lights: list[Light], receivers: list[Receiver],
                  bounds: Bounds, cfg: FitConfig, hull: np.ndarray | None = None,
                  evaluate=None):
-        import mitsuba as mi
-
         self.frames, self.lights, self.receivers, self.bounds = frames, lights, receivers, bounds
         self.cfg, self.hull, self.evaluate = cfg, hull, evaluate
         origins, directions = frames.rays()
-        f32 = np.float32
-        self.origins = mi.Point3f(*origins.T.astype(f32))
-        self.directions = mi.Vector3f(*directions.T.astype(f32))
+        self.origins, self.directions = point_array(origins), vector_array(directions)
         self.train_lights = [int(i) for i in np.unique(frames.frame_light[frames.train])]
         self.objects = None
         if cfg.reg.silhouette > 0 and hull is not None:
             from .silhouette import object_pixels
 
-            self.objects = mi.Float(object_pixels(frames, lights, receivers, bounds, hull)
-                                    .ravel().astype(f32))
+            self.objects = float_array(object_pixels(frames, lights, receivers, bounds, hull))
         self.history = History()
         self.grid: DensityGrid | None = None
         self.adam: Adam | None = None
@@ -140,11 +136,11 @@ class Trainer:
         import mitsuba as mi
 
         ray_idx, tgt_idx = self.batch(rng, light, self.cfg.optim.rays_per_batch)
-        ray_idx, tgt_idx = mi.UInt32(ray_idx.astype(np.uint32)), mi.UInt32(tgt_idx.astype(np.uint32))
+        ray_idx, tgt_idx = uint_array(ray_idx), uint_array(tgt_idx)
         origin = dr.gather(mi.Point3f, self.origins, ray_idx)
         direction = dr.gather(mi.Vector3f, self.directions, ray_idx)
         target = dr.gather(mi.Float, targets, tgt_idx)
-        jitter = mi.Float(rng.random(dr.width(ray_idx)).astype(np.float32))
+        jitter = float_array(rng.random(dr.width(ray_idx)))
         grid = self.grid
         dr.enable_grad(grid.raw)
         sigma = grid.sigma()
@@ -189,8 +185,6 @@ class Trainer:
             self.grid = self.grid.upsampled(stage.resolution)
 
     def run_stage(self, k: int, on_step=None) -> None:
-        import mitsuba as mi
-
         stage = self.cfg.stages[k]
         self.start_stage(k)
         stage_start = time.perf_counter()
@@ -200,9 +194,9 @@ class Trainer:
                             shadow_config(self.cfg, stage.samples_per_voxel))
         if stage.sigma_px not in self._targets:  # this stage's and all later ones' at once
             self._targets = self.frames.targets_for(s.sigma_px for s in self.cfg.stages[k:])
-        targets = mi.Float(self._targets[stage.sigma_px].ravel())
+        targets = float_array(self._targets[stage.sigma_px])
         allowed = self.allowed(stage.resolution)
-        allowed = None if allowed is None else mi.Float(allowed.ravel())
+        allowed = None if allowed is None else float_array(allowed)
         if allowed is not None:  # space proved empty stays empty
             self.grid.raw = dr.select(allowed > 0, self.grid.raw, EMPTY_RAW)
         for i in range(stage.iterations):

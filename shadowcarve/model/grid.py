@@ -25,7 +25,7 @@ import drjit as dr
 import numpy as np
 
 from ..elements import Bounds
-from .jit import point3, vector3
+from .jit import float_array, point3, vector3
 
 #: Reference resolution: h_ref = largest box extent / REFERENCE_RES.
 REFERENCE_RES = 64
@@ -92,8 +92,6 @@ class DensityGrid:
 
     def __init__(self, bounds: Bounds, res: int, raw: np.ndarray | None = None,
                  activation: Activation | None = None):
-        import mitsuba as mi
-
         if res < 1:
             raise ValueError("grid resolution must be >= 1")
         self.bounds, self.res = bounds, int(res)
@@ -104,7 +102,7 @@ class DensityGrid:
         raw = np.asarray(raw, np.float32)
         if raw.shape != (res, res, res):
             raise ValueError(f"raw must have shape {(res,) * 3}, got {raw.shape}")
-        self.raw = mi.Float(raw.ravel())
+        self.raw = float_array(raw)
 
     @property
     def extent(self) -> np.ndarray:

@@ -1,19 +1,96 @@
-"""Small helpers for building Dr.Jit values from NumPy data."""
+"""Small helpers for building Dr.Jit values from NumPy data.
+
+Two things make the same computation compile to a new kernel when they change, and
+both are avoided here so that kernels are reused from step to step, from light to
+light and from run to run (Dr.Jit's kernel cache, ``~/.drjit``, keys on the source):
+
+- **Python numbers are kernel literals.** ``point3``/``vector3`` make opaque values
+  (loaded from memory), so a light's position or a box's corner is not in the source.
+- **NumPy memory is used in place, and its alignment is in the source.** Dr.Jit maps
+  a NumPy array instead of copying it and emits aligned or unaligned packet loads
+  depending on where that memory lies, which differs between allocations. The
+  ``*_array`` helpers hand it a copy at a
+  64-byte boundary, so the loads are always the aligned kind.
+"""
 
 from __future__ import annotations
 
+import drjit as dr
 import numpy as np
+
+#: Byte boundary of the NumPy buffers given to Dr.Jit (a cache line, and the widest
+#: packet load: 16 floats).
+ALIGNMENT = 64
+
+
+def aligned(values, dtype) -> np.ndarray:
+    """A C-contiguous copy of ``values`` as ``dtype`` whose data starts at :data:`ALIGNMENT`."""
+    values = np.asarray(values, dtype)
+    raw = np.empty(values.nbytes + ALIGNMENT, np.uint8)
+    start = (-raw.ctypes.data) % ALIGNMENT
+    out = raw[start:start + values.nbytes].view(dtype).reshape(values.shape)
+    out[...] = values
+    return out
+
+
+def float_array(values):
+    """mi.Float from any array (flattened)."""
+    import mitsuba as mi
+
+    return mi.Float(aligned(np.ravel(values), np.float32))
+
+
+def uint_array(values):
+    """mi.UInt32 from any array of non-negative integers (flattened)."""
+    import mitsuba as mi
+
+    return mi.UInt32(aligned(np.ravel(values), np.uint32))
+
+
+def bool_array(values):
+    """mi.Bool from any array (flattened)."""
+    import mitsuba as mi
+
+    return mi.Bool(aligned(np.ravel(values), bool))
+
+
+def point_array(values):
+    """mi.Point3f from an (n, 3) array."""
+    import mitsuba as mi
+
+    return mi.Point3f(*(float_array(c) for c in np.asarray(values).reshape(-1, 3).T))
+
+
+def vector_array(values):
+    """mi.Vector3f from an (n, 3) array."""
+    import mitsuba as mi
+
+    return mi.Vector3f(*(float_array(c) for c in np.asarray(values).reshape(-1, 3).T))
+
+
+def opaque_float(value):
+    """A (broadcast) opaque mi.Float: a per-dataset number that is not a kernel literal."""
+    import mitsuba as mi
+
+    return dr.opaque(mi.Float, float(value))
+
+
+def opaque_uint(value):
+    """A (broadcast) opaque mi.UInt32 (a count: loop bounds, strides)."""
+    import mitsuba as mi
+
+    return dr.opaque(mi.UInt32, int(value))
 
 
 def point3(values):
-    """A (broadcast) mi.Point3f from three numbers."""
+    """A (broadcast) opaque mi.Point3f from three numbers."""
     import mitsuba as mi
 
-    return mi.Point3f(*(float(v) for v in np.asarray(values, np.float64).reshape(3)))
+    return dr.opaque(mi.Point3f, [float(v) for v in np.asarray(values, np.float64).reshape(3)])
 
 
 def vector3(values):
-    """A (broadcast) mi.Vector3f from three numbers."""
+    """A (broadcast) opaque mi.Vector3f from three numbers."""
     import mitsuba as mi
 
-    return mi.Vector3f(*(float(v) for v in np.asarray(values, np.float64).reshape(3)))
+    return dr.opaque(mi.Vector3f, [float(v) for v in np.asarray(values, np.float64).reshape(3)])

@@ -21,9 +21,24 @@ import drjit as dr
 import numpy as np
 
 from ..elements import Bounds, Light
-from .cells import cells_per_axis, corner_weights, interpolate, locate, pack, unpack_gradient
+from .cells import (
+    cells_per_axis,
+    corner_weights,
+    interpolate,
+    locate,
+    pack,
+    unpack_gradient,
+)
+from .jit import (
+    float_array,
+    opaque_float,
+    opaque_uint,
+    point3,
+    point_array,
+    vector3,
+    vector_array,
+)
 from .march import BLOCK
-from .jit import point3, vector3
 
 # Right and up vectors of the six cube faces, indexed by forward axis and sign.
 _FACES = [
@@ -153,8 +168,6 @@ def _receiver_distance(origins: np.ndarray, dirs: np.ndarray, receivers) -> np.n
 
 def view_rays(view: LightView, bounds: Bounds, receivers=()) -> _ViewRays:
     """World rays of every pixel of ``view`` (row-major, v then u), in unit-cube form."""
-    import mitsuba as mi
-
     u0, u1, v0, v1 = view.window
     centres = (np.arange(view.res) + 0.5) / view.res
     uu, vv = np.meshgrid(u0 + centres * (u1 - u0), v0 + centres * (v1 - v0))
@@ -177,11 +190,9 @@ def view_rays(view: LightView, bounds: Bounds, receivers=()) -> _ViewRays:
     t_in = np.maximum(np.minimum(t_a, t_b).max(1), 0.0)
     t_out = np.maximum(t_a, t_b).min(1)
     o_unit, d_unit = (origins - lo) / extent, dirs / extent
-    f32 = np.float32
-    return _ViewRays(origin=mi.Point3f(*o_unit.T.astype(f32)),
-                     direction=mi.Vector3f(*d_unit.T.astype(f32)),
-                     t_in=mi.Float(t_in.astype(f32)), t_out=mi.Float(t_out.astype(f32)),
-                     t_receiver=mi.Float(_receiver_distance(origins, dirs, receivers).astype(f32)))
+    return _ViewRays(origin=point_array(o_unit), direction=vector_array(d_unit), t_in=float_array(t_in),
+                     t_out=float_array(t_out),
+                     t_receiver=float_array(_receiver_distance(origins, dirs, receivers)))
 
 
 def stored_slices(view: LightView) -> int:
@@ -203,6 +214,7 @@ class LightMarch(dr.CustomOp):
         self.rays, self.view, self.res = rays, view, res
         n_rays, stored = dr.width(rays.t_in), stored_slices(view)
         self.blocks = stored // BLOCK
+        blocks = opaque_uint(self.blocks)  # per view: not a literal (kernels shared by lights)
         packed = pack([sigma], res)
         out = dr.empty(mi.Float, n_rays * stored)
         lane = dr.arange(mi.UInt32, n_rays)
@@ -215,10 +227,10 @@ class LightMarch(dr.CustomOp):
                 cell, frac = locate(dr.fma(rays.direction, r, rays.origin), res)
                 corners = dr.gather(mi.ArrayXf, packed, cell, shape=(8, n_rays))
                 tau = dr.fma(interpolate(corners, frac), dt, tau)
-            dr.scatter(out, mi.ArrayXf(values), lane * self.blocks + k)
+            dr.scatter(out, mi.ArrayXf(values), lane * blocks + k)
             return k + 1, tau
 
-        dr.while_loop((mi.UInt32(0), dr.zeros(mi.Float, n_rays)), lambda k, tau: k < self.blocks,
+        dr.while_loop((mi.UInt32(0), dr.zeros(mi.Float, n_rays)), lambda k, tau: k < blocks,
                       body, label="shadowcarve.lightmap.primal")
         dr.eval(out)
         return out
@@ -229,18 +241,20 @@ class LightMarch(dr.CustomOp):
 
         r0, r1 = self.view.r_range
         step = (r1 - r0) / self.view.slices
-        r = mi.Float(j) * step + (r0 + 0.5 * step)
-        inside = (j < self.view.slices) & (r >= self.rays.t_in) & (r <= self.rays.t_out)
-        return r, dr.select(inside, mi.Float(step), mi.Float(0.0))
+        r = dr.fma(mi.Float(j), opaque_float(step), opaque_float(r0 + 0.5 * step))
+        inside = (j < opaque_uint(self.view.slices)) & (r >= self.rays.t_in) & \
+            (r <= self.rays.t_out)
+        return r, dr.select(inside, opaque_float(step), 0.0)
 
     def backward(self):
         import mitsuba as mi
 
         grad_out = self.grad_out()
-        rays, res, blocks = self.rays, self.res, self.blocks
+        rays, res = self.rays, self.res
         n_rays = dr.width(rays.t_in)
         lane = dr.arange(mi.UInt32, n_rays)
-        total = dr.block_sum(grad_out, blocks * BLOCK)
+        total = dr.block_sum(grad_out, self.blocks * BLOCK)
+        blocks = opaque_uint(self.blocks)
         grad = dr.zeros(mi.Float, cells_per_axis(res) ** 3 * 8)
 
         def body(k, prefix):
@@ -306,7 +320,7 @@ class DeepShadowMap:
         fwd, right, up = (vector3(v) for v in (view.forward, view.right, view.up))
         q = x - point3(view.origin)
         z = dr.dot(q, fwd)
-        u0, u1, v0, v1 = view.window
+        u0, u1, v0, v1 = (opaque_float(w) for w in view.window)
         r0, r1 = view.r_range
         if view.perspective:
             safe_z = dr.select(z > 0, z, 1.0)
@@ -322,9 +336,11 @@ class DeepShadowMap:
             u, v, r = dr.dot(q, right), dr.dot(q, up), z
             own = mi.Bool(True)
         own &= (u >= u0) & (u <= u1) & (v >= v0) & (v <= v1)
-        step = (r1 - r0) / view.slices
-        stored = stored_slices(view)
-        coords = mi.Point3f(((r - bias - r0) / step + 0.5) / stored, (u - u0) / (u1 - u0),
+        # Per view and per dataset, so opaque: one kernel serves every light.
+        scale = opaque_float(1.0 / ((r1 - r0) / view.slices * stored_slices(view)))
+        offset = opaque_float(0.5 / stored_slices(view))
+        start = opaque_float(r0) + (opaque_float(bias) if isinstance(bias, (int, float)) else bias)
+        coords = mi.Point3f(dr.fma(r - start, scale, offset), (u - u0) / (u1 - u0),
                             (v - v0) / (v1 - v0))
         return coords, own, r
 
@@ -349,6 +365,6 @@ class DeepShadowMap:
         if self.light.type == "spot":
             axis = vector3(self.light.direction)
             to_x = dr.normalize(dr.detach(x) - point3(self.light.position))
-            cos_cut = float(np.cos(np.radians(self.light.cutoff_angle_deg)))
+            cos_cut = opaque_float(np.cos(np.radians(self.light.cutoff_angle_deg)))
             vis = dr.select(dr.dot(to_x, axis) >= cos_cut, vis, 0.0)
         return vis

@@ -39,6 +39,7 @@ from .cells import (
     pack,
     unpack_gradient,
 )
+from .jit import opaque_uint
 
 #: Samples per loop iteration (and per packet store).
 BLOCK = 8
@@ -101,6 +102,7 @@ def primal(sigma, vis, seg: Segments, res: int, blocks: int, keep: bool):
                       dr.zeros(mi.Float, n_rays))
     packed = pack([sigma] if vis is None else [sigma, vis], res)
     lane = dr.arange(mi.UInt32, n_rays)
+    n_blocks = opaque_uint(blocks)  # depends on the box: not a literal
     n_stores = (1 + 2 * (channels - 1)) if keep else 0
     stores = [dr.empty(mi.Float, n_rays * blocks * BLOCK) for _ in range(n_stores)]
 
@@ -123,13 +125,13 @@ def primal(sigma, vis, seg: Segments, res: int, blocks: int, keep: bool):
                     w_vals.append(weight)
             t = t + seg.step
         for store, vals in zip(stores, (a_vals, b_vals, w_vals)):
-            dr.scatter(store, mi.ArrayXf(vals), lane * blocks + k)
+            dr.scatter(store, mi.ArrayXf(vals), lane * n_blocks + k)
         return k + 1, t, trans, depth, visible
 
     t0 = dr.fma(seg.jitter, seg.step, seg.t_start)
     state = (mi.UInt32(0), t0, dr.full(mi.Float, 1.0, n_rays), dr.zeros(mi.Float, n_rays),
              dr.zeros(mi.Float, n_rays))
-    _, _, trans, depth, visible = dr.while_loop(state, lambda k, *_: k < blocks, body,
+    _, _, trans, depth, visible = dr.while_loop(state, lambda k, *_: k < n_blocks, body,
                                                 labels=("k", "t", "T", "D", "S"),
                                                 label="shadowcarve.march.primal")
     dr.eval(trans, depth, visible, stores)
@@ -159,9 +161,10 @@ class CameraMarch(dr.CustomOp):
         lane = dr.arange(mi.UInt32, seg.width())
         const = -g_depth * depth - g_vis * visible - g_trans * trans
         grad = dr.zeros(mi.Float, cells_per_axis(res) ** 3 * 8 * channels)
+        n_blocks = opaque_uint(blocks)
 
         def body(k, t):
-            loaded = [dr.gather(mi.ArrayXf, s, lane * blocks + k, shape=(BLOCK, seg.width()))
+            loaded = [dr.gather(mi.ArrayXf, s, lane * n_blocks + k, shape=(BLOCK, seg.width()))
                       for s in self.stores]
             for u in range(BLOCK):
                 dt = _sample(seg, k * BLOCK + u, t)
@@ -182,7 +185,7 @@ class CameraMarch(dr.CustomOp):
             return k + 1, t
 
         t0 = dr.fma(seg.jitter, seg.step, seg.t_start)
-        dr.while_loop((mi.UInt32(0), t0), lambda k, t: k < blocks, body,
+        dr.while_loop((mi.UInt32(0), t0), lambda k, t: k < n_blocks, body,
                       label="shadowcarve.march.adjoint")
         grads = unpack_gradient(grad, res, channels)
         self.set_grad_in("sigma", grads[0])

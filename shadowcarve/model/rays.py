@@ -6,8 +6,8 @@ import drjit as dr
 import numpy as np
 
 from ..elements import Bounds, Receiver
+from .jit import opaque_float, point3, vector3
 from .march import Segments
-from .jit import point3, vector3
 
 
 def box_interval(origin, direction, bounds: Bounds):
@@ -83,7 +83,7 @@ def segments(origin, direction, bounds: Bounds, t_stop, step: float, jitter) -> 
     hits = t_out > t_in
     length = dr.select(hits, t_out - t_in, 0.0)
     t_in = dr.select(hits, t_in, 0.0)  # a miss may have t_in = inf: keep t finite
-    count = mi.UInt32(dr.ceil(length / step))
+    count = mi.UInt32(dr.ceil(length / opaque_float(step)))
     seg_step = dr.select(count > 0, length / dr.maximum(mi.Float(count), 1.0), 0.0)
     lo, extent = np.asarray(bounds.lo), np.asarray(bounds.hi) - np.asarray(bounds.lo)
     return Segments(origin=(origin - point3(lo)) / vector3(extent),
