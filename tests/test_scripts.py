@@ -66,6 +66,7 @@ def test_no_sweep_row_repeats_the_base():
             assert changed != base, f"{knob}={value} repeats the base"
 
 
+@pytest.mark.slow  # three quick fits of the cuboid: 82 s warm on a slow day, the suite's longest
 def test_quick_sweep_runs_end_to_end(tmp_path):
     done = subprocess.run([sys.executable, "scripts/accuracy_vs_time.py", "--quick",
                            "--scenes", "cuboid", "--out", str(tmp_path)],
