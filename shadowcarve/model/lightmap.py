@@ -190,8 +190,8 @@ def view_rays(view: LightView, bounds: Bounds, receivers=()) -> _ViewRays:
     t_in = np.maximum(np.minimum(t_a, t_b).max(1), 0.0)
     t_out = np.maximum(t_a, t_b).min(1)
     o_unit, d_unit = (origins - lo) / extent, dirs / extent
-    return _ViewRays(origin=point_array(o_unit), direction=vector_array(d_unit), t_in=float_array(t_in),
-                     t_out=float_array(t_out),
+    return _ViewRays(origin=point_array(o_unit), direction=vector_array(d_unit),
+                     t_in=float_array(t_in), t_out=float_array(t_out),
                      t_receiver=float_array(_receiver_distance(origins, dirs, receivers)))
 
 
@@ -214,7 +214,13 @@ class LightMarch(dr.CustomOp):
         self.rays, self.view, self.res = rays, view, res
         n_rays, stored = dr.width(rays.t_in), stored_slices(view)
         self.blocks = stored // BLOCK
-        blocks = opaque_uint(self.blocks)  # per view: not a literal (kernels shared by lights)
+        # Per view, so opaque (not literals): one kernel serves every light. Made once here,
+        # not per sample in _sample.
+        r0, r1 = view.r_range
+        step = (r1 - r0) / view.slices
+        self.step, self.r_first = opaque_float(step), opaque_float(r0 + 0.5 * step)
+        self.slices = opaque_uint(view.slices)
+        blocks = opaque_uint(self.blocks)
         packed = pack([sigma], res)
         out = dr.empty(mi.Float, n_rays * stored)
         lane = dr.arange(mi.UInt32, n_rays)
@@ -239,12 +245,9 @@ class LightMarch(dr.CustomOp):
         """Distance and effective length of sample ``j`` (0 outside the box or the range)."""
         import mitsuba as mi
 
-        r0, r1 = self.view.r_range
-        step = (r1 - r0) / self.view.slices
-        r = dr.fma(mi.Float(j), opaque_float(step), opaque_float(r0 + 0.5 * step))
-        inside = (j < opaque_uint(self.view.slices)) & (r >= self.rays.t_in) & \
-            (r <= self.rays.t_out)
-        return r, dr.select(inside, opaque_float(step), 0.0)
+        r = dr.fma(mi.Float(j), self.step, self.r_first)
+        inside = (j < self.slices) & (r >= self.rays.t_in) & (r <= self.rays.t_out)
+        return r, dr.select(inside, self.step, 0.0)
 
     def backward(self):
         import mitsuba as mi
@@ -337,9 +340,9 @@ class DeepShadowMap:
             own = mi.Bool(True)
         own &= (u >= u0) & (u <= u1) & (v >= v0) & (v <= v1)
         # Per view and per dataset, so opaque: one kernel serves every light.
-        scale = opaque_float(1.0 / ((r1 - r0) / view.slices * stored_slices(view)))
-        offset = opaque_float(0.5 / stored_slices(view))
-        start = opaque_float(r0) + (opaque_float(bias) if isinstance(bias, (int, float)) else bias)
+        stored = stored_slices(view)
+        scale = opaque_float(view.slices / ((r1 - r0) * stored))
+        offset, start = opaque_float(0.5 / stored), opaque_float(r0 + bias)
         coords = mi.Point3f(dr.fma(r - start, scale, offset), (u - u0) / (u1 - u0),
                             (v - v0) / (v1 - v0))
         return coords, own, r
