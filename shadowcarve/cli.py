@@ -55,7 +55,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     )
 
     from .data.dataset import load_dataset
-    from .fit.config import SEVERAL_LIGHTS, resolve
+    from .fit.config import PRESETS, difference, resolve
     from .fit.pipeline import resolve_dataset, run_fit
     from .fit.report import format_metric
 
@@ -71,12 +71,11 @@ def cmd_fit(args: argparse.Namespace) -> int:
     root = resolve_dataset(Path(args.input))
     lights = len(load_dataset(root).lights)
     cfg = resolve(args.preset, args.config, flags, lights=lights)
-    if lights > 1 and args.preset in SEVERAL_LIGHTS:
+    if lights > 1:
+        changes = difference(resolve(args.preset, lights=lights), PRESETS[args.preset])
         print(f"note: the dataset has {lights} lights, so preset {args.preset!r} fits with "
-              f"[data] image_size = {cfg.data.image_size}, [reg] area_step = "
-              f"{cfg.reg.area_step:g} and [model] supersample = {cfg.model.supersample} "
-              f"(fit.config.SEVERAL_LIGHTS; --config overrides it)",
-              file=sys.stderr)
+              + ", ".join(f"{k} = {v}" for k, v in changes.items())
+              + " (fit.config.SEVERAL_LIGHTS; --config overrides it)", file=sys.stderr)
     out = Path(args.out) if args.out else _fresh_run_dir(Path(args.input))
     columns = (TextColumn("[bold]{task.description}"), BarColumn(),
                TextColumn("{task.completed}/{task.total}"), TextColumn("loss {task.fields[loss]}"),

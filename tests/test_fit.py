@@ -11,7 +11,7 @@ import trimesh
 from shadowcarve.cli import main
 from shadowcarve.elements import Bounds
 from shadowcarve.errors import DatasetError, ShadowcarveError
-from shadowcarve.fit.config import PRESETS, merge, resolve
+from shadowcarve.fit.config import PRESETS, difference, merge, resolve
 from shadowcarve.fit.mesh import SURFACE_OPTICAL_DEPTH, extract
 from shadowcarve.fit.pipeline import run_fit
 from shadowcarve.scene.loader import load_scene
@@ -170,12 +170,16 @@ def test_config_precedence(tmp_path):
 
 def test_presets_for_several_lights(tmp_path):
     one, several = resolve("default"), resolve("default", lights=8)
-    assert (one.data.image_size, one.reg.area_step, one.model.supersample) == (64, 0.1, 2)
-    assert (several.data.image_size, several.reg.area_step, several.model.supersample) == \
+    assert (one.data.min_image_size, one.reg.area_step, one.model.supersample) == (64, 0.1, 2)
+    assert (several.data.min_image_size, several.reg.area_step, several.model.supersample) == \
         (96, 0.0, 1)
+    assert one.data.image_size == several.data.image_size == 0  # chosen from the masks
     assert several.stages == one.stages
     quick, quick8 = resolve("quick"), resolve("quick", lights=8)
-    assert (quick.data.image_size, quick8.data.image_size, quick8.model.supersample) == (48, 96, 1)
+    assert (quick.data.min_image_size, quick8.data.min_image_size, quick8.model.supersample) == \
+        (48, 96, 1)
+    assert difference(several, one) == {"data.min_image_size": 96, "reg.area_step": 0.0,
+                                        "model.supersample": 1}
     assert quick8.stages == quick.stages and quick8.carve == quick.carve
     toml = tmp_path / "c.toml"
     toml.write_text("[data]\nimage_size = 64\n")  # the file still beats the preset
@@ -190,12 +194,12 @@ def test_cli_says_when_the_preset_is_for_several_lights(tiny, tmp_path, capsys):
     several = sphere_dataset(tmp_path / "ring", views=6, size=16)
     assert main(["fit", str(several), "--config", str(toml), "--out", str(tmp_path / "a")]) == 0
     err = capsys.readouterr().err
-    assert "the dataset has 8 lights" in err and "image_size = 96" in err
-    assert "supersample = 1" in err
-    assert "image_size = 96" in (tmp_path / "a" / "config.toml").read_text()
+    assert "the dataset has 8 lights" in err and "data.min_image_size = 96" in err
+    assert "model.supersample = 1" in err
+    assert "min_image_size = 96" in (tmp_path / "a" / "config.toml").read_text()
     assert main(["fit", str(tiny), "--config", str(toml), "--out", str(tmp_path / "b")]) == 0
     assert "the dataset has" not in capsys.readouterr().err
-    assert "image_size = 64" in (tmp_path / "b" / "config.toml").read_text()
+    assert "min_image_size = 64" in (tmp_path / "b" / "config.toml").read_text()
 
 
 def test_views_and_eval_every(tiny, tmp_path):

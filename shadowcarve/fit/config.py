@@ -21,12 +21,17 @@ from .mesh import SURFACE_OPTICAL_DEPTH
 class DataConfig:
     """Which pixels the fit sees."""
 
-    image_size: int = 64
+    image_size: int = 0
     """Working image width in pixels (masks are box-filtered down to it; height keeps the
-    aspect). Finer images raised every number with several lights (96 px: the 8-light
-    bunny 0.877 -> 0.895 IoU) but lowered volumetric IoU on 5 of 8 one-light scenes
-    (docs/accuracy_vs_time.md, section 7), so every preset uses 96 with several
-    lights (``SEVERAL_LIGHTS``)."""
+    aspect); 0 chooses it from the masks: the smallest width, from ``min_image_size`` up,
+    at which at most ``max_thin_fraction`` of the shadow pixels lie in parts narrower
+    than two working pixels (``frames.working_width``), so thin legs and rods are not
+    erased while compact objects are fitted at a small, fast size."""
+    min_image_size: int = 64
+    """Smallest width the automatic choice takes."""
+    max_thin_fraction: float = 0.25
+    """Largest share of shadow pixels the automatic choice lets lie in sub-two-pixel
+    parts."""
     holdout_every: int = 10
     """Every n-th camera (all its frames) is held out for evaluation; 0 holds out none."""
     views: int = 0
@@ -159,6 +164,20 @@ class MeshConfig:
 
 
 @dataclass(frozen=True)
+class EvidenceConfig:
+    """What to do with material that no observation needs (``fit/evidence.py``)."""
+
+    prune: bool = True
+    """Remove the parts of the fitted solid whose removal leaves the training masks'
+    error unchanged (floaters, pieces hidden in the object's own shadow)."""
+    min_pixels_per_frame: float = 0.25
+    """A part stays when taking it out raises the squared training-mask error by at
+    least this many pixels per training frame (a quarter of a pixel in every frame: far
+    below what a real part's shadow and outline change, far above the soft remainder
+    of a floater)."""
+
+
+@dataclass(frozen=True)
 class FitConfig:
     """Everything a fit needs."""
 
@@ -179,6 +198,7 @@ class FitConfig:
     reg: RegConfig = field(default_factory=RegConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     mesh: MeshConfig = field(default_factory=MeshConfig)
+    evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
     stages: tuple[Stage, ...] = ()
     """The coarse-to-fine schedule."""
     eval_every: int = 0
@@ -200,7 +220,7 @@ class FitConfig:
 # fit starts from and stays in let the one-light bunny stay solid (docs/results.md).
 _DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(48, 1.0, 600, 0.2))
 PRESETS: dict[str, FitConfig] = {
-    "quick": FitConfig(data=DataConfig(image_size=48), carve=CarveConfig(resolution=32),
+    "quick": FitConfig(data=DataConfig(min_image_size=48), carve=CarveConfig(resolution=32),
                        stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),
     "default": FitConfig(carve=CarveConfig(resolution=32), stages=_DEFAULT_STAGES),
     "best": FitConfig(carve=CarveConfig(resolution=32), optim=OptimConfig(rays_per_batch=16384),
@@ -223,9 +243,8 @@ PRESETS: dict[str, FitConfig] = {
 #: on all three numbers and no slower (bunny_lights8 0.789 / 0.0137 / 0.479 in 20 s ->
 #: 0.851 / 0.0092 / 0.670 in 18 s, bunny_onecam 0.651 / 0.0324 / 0.355 -> 0.769 / 0.0170 /
 #: 0.494; docs/fit.md, presets).
-_SEVERAL_LIGHTS_CHANGES = {"data": {"image_size": 96}, "reg": {"area_step": 0.0},
-                           "model": {"supersample": 1}}
-SEVERAL_LIGHTS: dict[str, dict] = {name: _SEVERAL_LIGHTS_CHANGES for name in PRESETS}
+SEVERAL_LIGHTS = {"data": {"min_image_size": 96}, "reg": {"area_step": 0.0},
+                  "model": {"supersample": 1}}
 
 
 def shadow_config(cfg: FitConfig, samples_per_voxel: float = 2.0):
@@ -245,6 +264,21 @@ def shadow_config(cfg: FitConfig, samples_per_voxel: float = 2.0):
                         light_res_factor=base.light_res_factor / f)
 
 
+def difference(cfg: FitConfig, base: FitConfig) -> dict:
+    """The settings where ``cfg`` differs from ``base``, as ``{"table.key": value}``."""
+    def flat(d, prefix=""):
+        out = {}
+        for key, value in d.items():
+            if isinstance(value, dict):
+                out.update(flat(value, f"{prefix}{key}."))
+            else:
+                out[f"{prefix}{key}"] = value
+        return out
+
+    a, b = flat(to_dict(cfg)), flat(to_dict(base))
+    return {k: v for k, v in a.items() if b.get(k) != v}
+
+
 def _from_dict(cls, data: dict, where: str):
     """Build a dataclass from a dict, rejecting unknown keys with a one-line error."""
     names = {f.name: f for f in dataclasses.fields(cls)}
@@ -254,7 +288,8 @@ def _from_dict(cls, data: dict, where: str):
     values = {}
     for key, value in data.items():
         sub = {"data": DataConfig, "carve": CarveConfig, "optim": OptimConfig,
-               "reg": RegConfig, "model": ModelConfig, "mesh": MeshConfig}.get(key) if cls is FitConfig else None
+               "reg": RegConfig, "model": ModelConfig, "mesh": MeshConfig,
+               "evidence": EvidenceConfig}.get(key) if cls is FitConfig else None
         if sub is not None:
             values[key] = _from_dict(sub, value, f"{where} [{key}]")
         elif cls is FitConfig and key == "stages":
@@ -332,8 +367,8 @@ def resolve(preset: str, config_file=None, flags: dict | None = None,
     if preset not in PRESETS:
         raise ShadowcarveError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
     cfg = PRESETS[preset]
-    if lights > 1 and preset in SEVERAL_LIGHTS:
-        cfg = merge(cfg, SEVERAL_LIGHTS[preset], f"preset {preset!r} for several lights")
+    if lights > 1:
+        cfg = merge(cfg, SEVERAL_LIGHTS, f"preset {preset!r} for several lights")
     if config_file is not None:
         cfg = merge(cfg, load_toml(config_file), str(config_file))
     if flags:

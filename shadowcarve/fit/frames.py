@@ -116,12 +116,48 @@ def downsample(image: np.ndarray, shape) -> np.ndarray:
     return resize(image.astype(np.float32), shape, order=1, anti_aliasing=True).astype(np.float32)
 
 
-def load_frames(ds: Dataset, image_size: int, holdout_every: int, views: int = 0) -> FrameSet:
+#: Working widths the automatic image size chooses from.
+WIDTH_LADDER = (32, 48, 64, 96, 128, 192, 256)
+
+
+def thin_fraction(masks: np.ndarray, width: int) -> float:
+    """Fraction of the shadow pixels of ``masks`` (bool (F, H, W)) that lie in parts
+    narrower than two pixels of an image ``width`` wide: what such a working image erases
+    or blurs into its neighbours (a morphological opening with a square of that size)."""
+    f = masks.shape[2] / width
+    size = max(1, int(round(2 * f)))
+    if size <= 1:
+        return 0.0
+    square = np.ones((size, size), bool)
+    lost = sum(int((m & ~ndimage.binary_opening(m, structure=square)).sum()) for m in masks)
+    return lost / max(int(masks.sum()), 1)
+
+
+def working_width(masks: np.ndarray, min_width: int, max_thin: float) -> int:
+    """The smallest width of :data:`WIDTH_LADDER` (at least ``min_width``, at most the
+    masks' own) at which at most ``max_thin`` of the shadow pixels lie in parts narrower
+    than two working pixels; the masks' own width (up to 256) if none is.
+
+    Parameters
+    ----------
+    masks : numpy.ndarray
+        Binary masks, bool (F, H, W); a sample of the frames is enough.
+    """
+    full = masks.shape[2]
+    for width in WIDTH_LADDER:
+        if min_width <= width < full and thin_fraction(masks, width) <= max_thin:
+            return width
+    return min(full, WIDTH_LADDER[-1]) if full > min_width else full
+
+
+def load_frames(ds: Dataset, image_size: int, holdout_every: int, views: int = 0,
+                min_size: int = 64, max_thin: float = 0.25) -> FrameSet:
     """Read every mask of ``ds`` and set up the working resolution and the held-out split.
 
-    ``views > 0`` trains on that many of the training cameras, evenly spread in the
-    dataset's order; the held-out frames stay the same, so runs with different
-    ``views`` are evaluated on the same frames.
+    ``image_size`` 0 chooses the working width from the masks (:func:`working_width`
+    with ``min_size`` and ``max_thin``). ``views > 0`` trains on that many of the
+    training cameras, evenly spread in the dataset's order; the held-out frames stay the
+    same, so runs with different ``views`` are evaluated on the same frames.
     """
     sizes = {(f.intrinsics.w, f.intrinsics.h) for f in ds.frames}
     if len(sizes) > 1:
@@ -129,6 +165,11 @@ def load_frames(ds: Dataset, image_size: int, holdout_every: int, views: int = 0
     full = ds.frames[0].intrinsics
     if len({f.intrinsics for f in ds.frames}) > 1:
         raise DatasetError(f"{ds.root}: frames with different intrinsics are not supported yet")
+    full_masks = ds.masks()
+    if not full_masks.any():
+        raise DatasetError(f"{ds.root}: every mask is empty: there is no shadow to fit")
+    if image_size <= 0:
+        image_size = working_width(full_masks[::max(1, len(full_masks) // 24)], min_size, max_thin)
     w = min(int(image_size), full.w)
     intr = full.scaled(w, max(1, round(w * full.h / full.w)))
     # Frames of one physical camera share its rays.
@@ -137,9 +178,6 @@ def load_frames(ds: Dataset, image_size: int, holdout_every: int, views: int = 0
     index = {k: i for i, k in enumerate(dict.fromkeys(keys))}
     frame_camera = np.array([index[k] for k in keys])
     cameras = np.stack([ds.frames[int(np.argmax(frame_camera == i))].c2w for i in range(len(index))])
-    full_masks = ds.masks()
-    if not full_masks.any():
-        raise DatasetError(f"{ds.root}: every mask is empty: there is no shadow to fit")
     masks = np.stack([downsample(m.astype(np.float32), (intr.h, intr.w)) for m in full_masks])
     # Hold out whole cameras; with a single camera, hold out whole lights instead.
     unit = frame_camera if len(cameras) > 1 else np.array([f.light_index for f in ds.frames])

@@ -29,6 +29,7 @@ from . import report
 from .carve import OPAQUE_PER_VOXEL, carve
 from .config import PRESETS, FitConfig, load_toml, merge, save_toml, shadow_config
 from .evaluate import heldout_metrics, predict_frame
+from .evidence import TrainingError, prune_unsupported, undetermined
 from .frames import FrameSet, load_frames
 from .level import LevelChoice, choose_level
 from .mesh import density_level, extract
@@ -218,7 +219,8 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
     save_toml(cfg, out / "config.toml")
     root = resolve_dataset(Path(source), Path(data_root))
     ds = load_dataset(root)
-    frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views)
+    frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views,
+                         cfg.data.min_image_size, cfg.data.max_thin_fraction)
     bounds, bounds_from = choose_bounds(ds, frames, cfg)
     gt = trimesh.load(root / ds.gt_mesh_path, force="mesh") if ds.gt_mesh_path else None
     ctx = RunContext(out, ds, frames, cfg, bounds, bounds_from, gt)
@@ -233,6 +235,7 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
     carve_grid = hull_grid(hull, bounds)
     metrics = {"input": str(source), "dataset": str(root), "method": cfg.method,
                "bounds": bounds.to_json(), "bounds_from": bounds_from,
+               "image_width": frames.intrinsics.w,
                "smooth_pairs": cfg.mesh.smooth_pairs,  # both meshes, either method
                "carve": evaluator.numbers(carve_grid, carve_mesh, fitted=False)}
 
@@ -250,12 +253,19 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
             trainer.save(out / CHECKPOINT)
             write_jsonl(out / "metrics.jsonl", trainer)
         grid = trainer.grid
+        if cfg.evidence.prune:
+            grid, metrics["prune"] = prune(evaluator, trainer, frames, cfg)
         mesh, choice = evaluator.mesh(grid)
-        metrics["fit"] = final_numbers(evaluator, trainer, grid, mesh, choice)
+        pruned = metrics.get("prune", {}).get("removed", 0) > 0
+        metrics["fit"] = evaluator.numbers(grid, mesh) if pruned else \
+            final_numbers(evaluator, trainer, grid, mesh, choice)
         metrics["density_level"] = density_level(grid.voxel_size, choice.optical_depth)
         metrics["surface_optical_depth"] = choice.optical_depth
         metrics["level"] = {"rule": cfg.mesh.rule, "source": cfg.mesh.source,
                             "silhouette_iou": choice.agreement}
+        surface = mesh_field(cfg, grid)
+        metrics["undetermined"] = undetermined(hull, surface.sigma_numpy() >= metrics["density_level"],
+                                               out / "undetermined.png")
     finish_outputs(ctx, evaluator, grid, mesh, carve_grid, carve_mesh, trainer,
                    metrics["density_level"])
     stages_s = trainer.history.stage_times if trainer else []
@@ -263,9 +273,27 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
                        "stages_s": stages_s}
     metrics["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
-    images = [name for name in ("loss.png", "masks.png", "meshes.png") if (out / name).is_file()]
+    images = [name for name in ("loss.png", "masks.png", "meshes.png", "undetermined.png")
+              if (out / name).is_file()]
     report.write_report(out / "report.md", metrics, (out / "config.toml").read_text(), images)
     return metrics
+
+
+def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet,
+          cfg: FitConfig) -> tuple[DensityGrid, dict]:
+    """The fitted grid without its unsupported parts (``fit/evidence.py``), and a record of
+    what was removed; with a ground truth the record also has the unpruned mesh's
+    geometry numbers, so every run shows what pruning changed."""
+    grid = trainer.grid
+    error = TrainingError(evaluator.model(), frames, cfg.model.supersample)
+    level = density_level(grid.voxel_size, cfg.mesh.surface_optical_depth)
+    min_pixels = cfg.evidence.min_pixels_per_frame * int(frames.train.sum())
+    pruned, report = prune_unsupported(grid, level, error, min_pixels)
+    record = report.to_json()
+    if report.removed and evaluator.gt is not None:
+        record["before"] = geometry(evaluator.mesh(grid)[0], evaluator.gt).to_json()
+    trainer.grid = pruned
+    return pruned, record
 
 
 def final_numbers(evaluator: Evaluator, trainer: Trainer, grid: DensityGrid,

@@ -89,6 +89,26 @@ def format_metric(x) -> str:
     return f"{x:.3g}" if isinstance(x, float) else str(x)
 
 
+def evidence_lines(metrics: dict) -> list[str]:
+    """What the masks did not decide: pruned parts and the open part of the hull."""
+    lines = []
+    prune = metrics.get("prune")
+    if prune and prune["parts"] > 1:
+        lines.append(f"Pruned: {prune['removed']} of {prune['parts']} parts of the fitted solid "
+                     f"({100 * prune['removed_fraction']:.1f} % of its volume) changed no "
+                     "training mask and were removed.")
+    und = metrics.get("undetermined")
+    if und:
+        share = 100 * und["fraction"]
+        verdict = ("the masks pin the shape down" if share < 15 else
+                   "part of the shape is a choice the masks do not make: add a light or views"
+                   " to decide it")
+        lines.append(f"Undetermined: {share:.0f} % of the space the masks do not prove empty "
+                     f"(the carved hull) is empty in the result; {verdict} "
+                     "(undetermined.png).")
+    return lines + ([""] if lines else [])
+
+
 def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) -> None:
     """``report.md``: the metrics table, the timings and the figures."""
     lines = [f"# shadowcarve fit: {metrics.get('input', '')}", ""]
@@ -106,12 +126,14 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
               f"(carving {metrics['time']['carve_s']:.1f} s; stages "
               + ", ".join(f"{t:.1f}" for t in metrics["time"]["stages_s"]) + " s). "
               f"Peak memory: {metrics['peak_memory_mb']:.0f} MB.", "",
-              (f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. "
+              (f"Working image width: {metrics.get('image_width', '?')} px. "
+               f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. "
               f"Mesh density level: sigma = {metrics['density_level']:.3g} (one voxel's "
               f"optical depth {metrics.get('surface_optical_depth', SURFACE_OPTICAL_DEPTH):.3g}, "
               f"{level.get('rule', 'fixed')} rule, cut from the "
               f"{level.get('source', 'nodes')} field, then "
               f"{metrics.get('smooth_pairs', 0)} Taubin smoothing pairs)."), ""]
+    lines += evidence_lines(metrics)
     lines += [f"![{Path(img).stem}]({img})" for img in images]
     lines += ["", "## Configuration", "", "```toml", cfg_text.strip(), "```", ""]
     path.write_text("\n".join(lines))

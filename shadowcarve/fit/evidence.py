@@ -1,0 +1,194 @@
+"""Material without evidence: parts of a fitted solid that no training mask needs.
+
+The rule. The fitted solid (the mesh's level set, cavities filled) is split into
+connected parts. A part is removed when taking it out leaves the training frames'
+predicted masks as good as they were: the squared mask error over every training pixel
+at the working resolution rises by less than :attr:`EvidenceConfig.min_pixels` pixels'
+worth. A floater that casts no observed shadow, or whose shadow falls where the object's
+own shadow already is, needs no observation, so it goes; a real part, however small,
+shadows floor that cameras see lit otherwise, or blocks a ray that an outline says is
+blocked, so it stays.
+
+Parts are tested one at a time from the smallest up, each against the grid as already
+pruned, so two floaters that hide each other's shadow cannot keep each other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+from scipy import ndimage
+
+from ..model.grid import DensityGrid
+from ..model.jit import float_array, point_array, vector_array
+from ..model.shadow import ShadowModel
+from .frames import FrameSet
+
+#: Raw value written where a part is removed (density ~1e-13 per voxel).
+EMPTY_RAW = -30.0
+#: Most parts tested one by one; the smaller rest are first tested together.
+MAX_TESTS = 24
+
+
+@dataclass
+class PruneReport:
+    """What :func:`prune_unsupported` did."""
+
+    parts: int
+    """Connected parts of the solid before pruning."""
+    removed: int
+    """Parts removed."""
+    removed_fraction: float
+    """Volume removed, as a fraction of the solid's volume before pruning."""
+    error_change: list
+    """Per tested part (smallest first): the rise of the training error, in pixels, when
+    it is taken out."""
+
+    def to_json(self) -> dict:
+        return {"parts": self.parts, "removed": self.removed,
+                "removed_fraction": self.removed_fraction,
+                "error_change_px": [round(float(x), 2) for x in self.error_change]}
+
+
+def solid_parts(sigma: np.ndarray, level: float) -> tuple[np.ndarray, int]:
+    """Connected parts (26-connected) of ``sigma >= level`` with cavities filled.
+
+    Returns the label grid (int, same shape as ``sigma``, 0 outside) and the count.
+    """
+    solid = ndimage.binary_fill_holes(sigma >= level)
+    return ndimage.label(solid, structure=np.ones((3, 3, 3), bool))
+
+
+class TrainingError:
+    """Squared mask error of a grid over all training pixels (working resolution)."""
+
+    def __init__(self, model: ShadowModel, frames: FrameSet, supersample: int):
+        self.model, self.supersample = model, supersample
+        origins, directions = frames.rays()
+        self.batches = []
+        for light in np.unique(frames.frame_light[frames.train]):
+            sel = np.flatnonzero(frames.train & (frames.frame_light == light))
+            pix = (frames.frame_camera[sel, None] * frames.n_pixels
+                   + np.arange(frames.n_pixels)).ravel()
+            self.batches.append((int(light), point_array(origins[pix]),
+                                 vector_array(directions[pix]),
+                                 float_array(frames.masks[sel].ravel())))
+
+    def __call__(self, grid: DensityGrid) -> float:
+        view = grid.marched(self.supersample)
+        total = 0.0
+        with dr.suspend_grad():
+            sigma = view.sigma()
+            for light, o, d, target in self.batches:
+                pred = self.model.predict(view, sigma, light, o, d, 0.5)
+                total += float(dr.sum(dr.square(pred.shadow - target))[0])
+        return total
+
+
+def prune_unsupported(grid: DensityGrid, level: float, error: TrainingError,
+                      min_pixels: float) -> tuple[DensityGrid, PruneReport]:
+    """``grid`` without the parts of its solid that no training mask needs.
+
+    Parameters
+    ----------
+    grid
+        The fitted grid.
+    level
+        Extinction of the solid's surface (the mesh's level, on ``grid``'s nodes).
+    error
+        The training error of a grid.
+    min_pixels
+        A part stays when taking it out raises the error by at least this many pixels.
+    """
+    sigma = grid.sigma_numpy()
+    labels, n = solid_parts(sigma, level)
+    if n <= 1:
+        return grid, PruneReport(n, 0, 0.0, [])
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
+    total = float(sizes.sum())
+    raw = np.asarray(grid.raw, np.float32).reshape((grid.res,) * 3).copy()
+    below = sigma < level
+    base = error(grid)
+    order = list(np.argsort(sizes, kind="stable") + 1)
+    # Many small parts: try the smaller rest together first (one prediction instead of
+    # one each); only if they are needed together are they tested one by one.
+    queue = [[p] for p in order] if len(order) <= MAX_TESTS else \
+        [order[:-MAX_TESTS]] + [[p] for p in order[-MAX_TESTS:]]
+    changes, removed, removed_volume = [], 0, 0.0
+    while queue:
+        members = queue.pop(0)
+        inside = np.isin(labels, members)
+        # The parts' nodes and the sub-level rim around them, so the marched
+        # (interpolated) field holds nothing of them either.
+        region = inside | (ndimage.binary_dilation(inside, np.ones((3, 3, 3), bool)) & below)
+        trial = raw.copy()
+        trial[region] = EMPTY_RAW
+        after = error(DensityGrid(grid.bounds, grid.res, trial, grid.activation))
+        changes.append(after - base)
+        if after - base < min_pixels:
+            raw, base = trial, after
+            removed += len(members)
+            removed_volume += float(sizes[np.asarray(members) - 1].sum())
+        elif len(members) > 1:
+            queue = [[p] for p in members] + queue
+    if removed == 0:
+        return grid, PruneReport(n, 0, 0.0, changes)
+    return (DensityGrid(grid.bounds, grid.res, raw, grid.activation),
+            PruneReport(n, removed, removed_volume / total, changes))
+
+
+def undetermined(hull: np.ndarray, solid: np.ndarray, picture=None) -> dict:
+    """How much of the space the masks leave open the result chose to leave empty.
+
+    Carving proves empty everything outside ``hull``; inside it the masks may still
+    decide (the fit uses every pixel), but they need not: with one light, a shape grown
+    toward the light casts the same shadows. The number is the fraction of the hull's
+    volume that is empty in the result: near 0, the masks pinned the shape down to the
+    hull; large, the result is one of many shapes the masks allow.
+
+    Parameters
+    ----------
+    hull : numpy.ndarray
+        The carved hull, bool [z, y, x].
+    solid : numpy.ndarray
+        The result's solid (its field at or above the mesh's level), bool [z, y, x] over
+        the same bounds, any resolution.
+    picture : path, optional
+        Where to draw the three middle slices of both (a PNG).
+    """
+    res = solid.shape[0]
+    hull_r = ndimage.zoom(hull.astype(np.float32), res / hull.shape[0], order=0) > 0.5
+    solid = ndimage.binary_fill_holes(solid)
+    hull_v = float(hull_r.sum())
+    out = {"hull_fraction_empty": float((hull_r & ~solid).sum() / hull_v) if hull_v else 0.0,
+           "outside_hull_fraction": float((solid & ~hull_r).sum() / max(solid.sum(), 1))}
+    out["fraction"] = out["hull_fraction_empty"]
+    if picture is not None:
+        _slices(hull_r, solid, picture)
+    return out
+
+
+def _slices(hull: np.ndarray, solid: np.ndarray, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(9, 3.2))
+    n = hull.shape[0] // 2
+    views = [("x = middle", np.s_[:, :, n]), ("y = middle", np.s_[:, n, :]),
+             ("z = middle", np.s_[n, :, :])]
+    for ax, (title, cut) in zip(axes, views):
+        img = np.zeros(hull[cut].shape + (3,))
+        img[hull[cut]] = (0.85, 0.75, 0.35)  # open: masks do not prove it empty
+        img[solid[cut]] = (0.2, 0.4, 0.8)    # the result
+        ax.imshow(img, origin="lower")
+        ax.set_title(title, fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle("blue: result; yellow: not proved empty by the masks, left empty", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)

@@ -1,0 +1,85 @@
+"""Material without evidence: connected parts, the removal rule, the undetermined share."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shadowcarve.elements import Bounds
+from shadowcarve.fit.evidence import prune_unsupported, solid_parts, undetermined
+from shadowcarve.fit.frames import thin_fraction, working_width
+from shadowcarve.model.grid import DensityGrid
+
+BOX = Bounds((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+
+
+def _grid_with(blobs, res=24, sigma_in=200.0):
+    """A grid opaque inside axis-aligned blobs ``(lo, hi)`` in node indices."""
+    sigma = np.zeros((res,) * 3, np.float32)
+    for lo, hi in blobs:
+        sigma[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = sigma_in
+    grid = DensityGrid(BOX, res)
+    raw = grid.activation.raw_for(np.maximum(sigma, 1e-6)).astype(np.float32)
+    return DensityGrid(BOX, res, raw, grid.activation)
+
+
+def test_parts_are_connected_solids_with_cavities_filled():
+    sigma = np.zeros((12, 12, 12))
+    sigma[1:6, 1:6, 1:6] = 1.0
+    sigma[2:5, 2:5, 2:5] = 0.0  # a closed cavity: part of the solid
+    sigma[8:10, 8:10, 8:10] = 1.0
+    labels, n = solid_parts(sigma, 0.5)
+    assert n == 2
+    assert labels[3, 3, 3] == labels[1, 1, 1] != 0
+
+
+def test_a_part_that_changes_no_mask_is_removed_and_a_needed_one_kept():
+    grid = _grid_with([((2, 2, 2), (10, 10, 10)), ((16, 16, 16), (19, 19, 19))])
+    level = 10.0
+
+    def error(g):  # only the big block is seen by the "masks"
+        s = g.sigma_numpy()
+        return 0.0 if s[5, 5, 5] > level else 1000.0
+
+    pruned, report = prune_unsupported(grid, level, error, min_pixels=1.0)
+    assert (report.parts, report.removed) == (2, 1)
+    s = pruned.sigma_numpy()
+    assert s[5, 5, 5] > level and s[17, 17, 17] < 1e-3
+    assert 0 < report.removed_fraction < 0.1
+
+
+def test_two_floaters_that_hide_each_other_both_go():
+    """Tested one at a time against the pruned grid, neither keeps the other."""
+    grid = _grid_with([((2, 2, 2), (10, 10, 10)), ((14, 2, 2), (16, 4, 4)),
+                       ((14, 18, 18), (16, 20, 20))])
+    level = 10.0
+
+    def error(g):  # each floater hides the other's effect; the pair alone is silent
+        s = g.sigma_numpy()
+        a, b = s[15, 3, 3] > level, s[15, 19, 19] > level
+        return (0.0 if s[5, 5, 5] > level else 1000.0) + (5.0 if a != b else 0.0)
+
+    _, report = prune_unsupported(grid, level, error, min_pixels=10.0)
+    assert report.removed == 2
+
+
+def test_undetermined_share():
+    hull = np.zeros((8, 8, 8), bool)
+    hull[2:6, 2:6, 2:6] = True  # 64 voxels
+    solid = np.zeros((16, 16, 16), bool)
+    solid[4:12, 4:8, 4:12] = True  # half of the hull, at twice the resolution
+    out = undetermined(hull, solid)
+    assert np.isclose(out["fraction"], 0.5)
+    assert out["outside_hull_fraction"] == 0.0
+
+
+def test_working_width_follows_the_thinnest_parts():
+    masks = np.zeros((2, 128, 128), bool)
+    masks[:, 30:70, 30:70] = True  # a compact shadow: 64 px keep it
+    assert thin_fraction(masks, 64) == 0.0
+    assert working_width(masks, 64, 0.25) == 64
+    masks[:, 10:120, 100:103] = True  # plus long 3-px-wide legs
+    masks[:, 10:120, 110:113] = True
+    masks[:, 10:120, 118:121] = True
+    assert thin_fraction(masks, 64) > 0.25
+    assert working_width(masks, 64, 0.25) == 128
+    assert working_width(masks[:, :, :64], 64, 0.25) == 64  # never above the data's own
