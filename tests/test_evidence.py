@@ -74,12 +74,12 @@ def test_undetermined_share():
 
 def test_working_width_follows_the_thinnest_parts():
     masks = np.zeros((2, 128, 128), bool)
-    masks[:, 30:70, 30:70] = True  # a compact shadow: 64 px keep it
+    masks[:, 40:70, 40:70] = True  # a compact shadow: 64 px keep it
     assert thin_fraction(masks, 64) == 0.0
     assert working_width(masks, 64, 0.25) == 64
-    masks[:, 10:120, 100:103] = True  # plus long 3-px-wide legs
-    masks[:, 10:120, 110:113] = True
-    masks[:, 10:120, 118:121] = True
+    masks[:, 10:120, 100:102] = True  # plus long 2-px-wide legs
+    masks[:, 10:120, 110:112] = True
+    masks[:, 10:120, 118:120] = True
     assert thin_fraction(masks, 64) > 0.25
     assert working_width(masks, 64, 0.25) == 128
     assert working_width(masks[:, :, :64], 64, 0.25) == 64  # never above the data's own
