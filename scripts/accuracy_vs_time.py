@@ -29,7 +29,7 @@ from pathlib import Path
 
 import tomli_w
 
-from shadowcarve.fit.config import PRESETS, resolve, to_dict
+from shadowcarve.fitting.config import PRESETS, resolve, to_dict
 
 
 def schedule(preset: str) -> list[tuple]:
@@ -104,7 +104,7 @@ def small_sweep(lights: int = 1) -> list[tuple[str, str, dict]]:
     """The sweep for the other scenes: the knobs that mattered on the bunny.
 
     With several lights the default already fits 96 px images without the area step,
-    marched as they are (``fit.config.SEVERAL_LIGHTS``), so those three rows would repeat
+    marched as they are (``fitting.config.SEVERAL_LIGHTS``), so those three rows would repeat
     the base: they become the one-light values instead (64 px, ``area_step = 0.1``,
     ``supersample = 2``).
     """
@@ -135,7 +135,7 @@ def scene_lights(scene: str) -> int:
 
     init("cpu")
     from shadowcarve.data.dataset import load_dataset
-    from shadowcarve.fit.pipeline import resolve_dataset
+    from shadowcarve.fitting.pipeline import resolve_dataset
 
     return len(load_dataset(resolve_dataset(Path(f"scenes/{scene}.xml"))).lights)
 

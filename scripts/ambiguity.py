@@ -73,7 +73,7 @@ def main() -> int:
     init("cpu")
     from shadowcarve.data.dataset import load_dataset
     from shadowcarve.scene.loader import ground_truth_mesh, load_scene
-    from shadowcarve.synth.synthesize import synthesize
+    from shadowcarve.synthesis.synthesize import synthesize
 
     scene_xml = Path(args.scene).resolve()
     with tempfile.TemporaryDirectory() as tmp:

@@ -36,7 +36,7 @@ def main() -> int:
     import trimesh
 
     from shadowcarve.data.dataset import load_dataset
-    from shadowcarve.fit.metrics import inside_mesh, lattice
+    from shadowcarve.fitting.metrics import inside_mesh, lattice
 
     run = Path(args.run)
     dataset = load_dataset(json.loads((run / "metrics.json").read_text())["dataset"],

@@ -30,9 +30,9 @@ OPTICAL_DEPTHS = (0.693, 0.35, 0.2, 0.15, 0.1, 0.07, 0.05, 0.03)
 def silhouettes(ds, grid, meshes, cfg):
     """Mesh vs density silhouettes from the level rule's training cameras: [(IoU, area
     ratio)] per mesh (the density as the run's forward model marches it)."""
-    from shadowcarve.fit import level
-    from shadowcarve.fit.config import shadow_config
-    from shadowcarve.fit.frames import load_frames
+    from shadowcarve.fitting import level
+    from shadowcarve.fitting.config import shadow_config
+    from shadowcarve.fitting.frames import load_frames
     from shadowcarve.model.shadow import ShadowModel
 
     origins, directions = level.camera_rays(load_frames(ds, cfg.data.image_size, 10))
@@ -56,9 +56,9 @@ def main() -> int:
     init("cpu")
     import trimesh
 
-    from shadowcarve.fit.mesh import density_level, extract
-    from shadowcarve.fit.metrics import GroundTruth, geometry
-    from shadowcarve.fit.pipeline import load_run, mesh_field
+    from shadowcarve.fitting.mesh import density_level, extract
+    from shadowcarve.fitting.metrics import GroundTruth, geometry
+    from shadowcarve.fitting.pipeline import load_run, mesh_field
 
     for run in map(Path, args.runs):
         ds, grid, cfg = load_run(run, check_files=False)

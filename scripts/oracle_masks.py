@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def voxelised(mesh, bounds, res: int, sub: int = 3) -> np.ndarray:
     """Occupied fraction of each voxel of a res^3 grid over ``bounds``, [z, y, x]."""
-    from shadowcarve.fit.metrics import inside_mesh
+    from shadowcarve.fitting.metrics import inside_mesh
 
     lo, hi = np.asarray(bounds.lo), np.asarray(bounds.hi)
     n = res * sub
@@ -51,10 +51,10 @@ def main() -> int:
     import trimesh
 
     from shadowcarve.data.dataset import load_dataset
-    from shadowcarve.fit.config import PRESETS
-    from shadowcarve.fit.evaluate import heldout_metrics
-    from shadowcarve.fit.frames import load_frames
-    from shadowcarve.fit.pipeline import clip_to_receivers
+    from shadowcarve.fitting.config import PRESETS
+    from shadowcarve.fitting.evaluate import heldout_metrics
+    from shadowcarve.fitting.frames import load_frames
+    from shadowcarve.fitting.pipeline import clip_to_receivers
     from shadowcarve.model.grid import DensityGrid
     from shadowcarve.model.shadow import ShadowModel
 

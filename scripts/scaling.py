@@ -38,10 +38,10 @@ import numpy as np
 from shadowcarve.backend import init
 init("cpu")
 from shadowcarve.data.dataset import load_dataset
-from shadowcarve.fit.carve import carve
-from shadowcarve.fit.config import FitConfig, OptimConfig, Stage, DataConfig
-from shadowcarve.fit.frames import load_frames
-from shadowcarve.fit.trainer import Trainer
+from shadowcarve.fitting.carve import carve
+from shadowcarve.fitting.config import FitConfig, OptimConfig, Stage, DataConfig
+from shadowcarve.fitting.frames import load_frames
+from shadowcarve.fitting.trainer import Trainer
 root, res, steps, image = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 t0 = time.perf_counter()
 ds = load_dataset(root)

@@ -29,10 +29,10 @@ def main() -> int:
     from shadowcarve.backend import init
 
     init("cpu")
-    from shadowcarve.fit.config import shadow_config
-    from shadowcarve.fit.evaluate import heldout_metrics
-    from shadowcarve.fit.frames import load_frames
-    from shadowcarve.fit.pipeline import load_run
+    from shadowcarve.fitting.config import shadow_config
+    from shadowcarve.fitting.evaluate import heldout_metrics
+    from shadowcarve.fitting.frames import load_frames
+    from shadowcarve.fitting.pipeline import load_run
     from shadowcarve.model.shadow import ShadowModel
 
     ds, grid, cfg = load_run(args.run)

@@ -9,7 +9,7 @@ the points of the metrics' lattice (``fit.metrics.lattice``) that project inside
 camera's silhouette, and prints that hull's volumetric IoU with the ground truth and
 the fraction of the ground truth it keeps (recall; below 1 where thin parts fall
 between pixel centres). A fit sees the object's outline only where the object and the
-floor behind it differ in shadow state (``fit/silhouette.py``), so this bounds what the
+floor behind it differ in shadow state (``fitting/silhouette.py``), so this bounds what the
 outline term can contribute. Needs the dataset (``data/NAME``).
 """
 
@@ -41,7 +41,7 @@ def hull_inside(gt, frames) -> np.ndarray:
     A point that projects outside a camera's image (or behind it) is not carved by it.
     """
     from shadowcarve.cameras import project
-    from shadowcarve.fit.metrics import mesh_scene
+    from shadowcarve.fitting.metrics import mesh_scene
 
     scene = mesh_scene(gt.mesh)
     inside = np.ones(len(gt.points), bool)
@@ -70,8 +70,8 @@ def main() -> int:
     import trimesh
 
     from shadowcarve.data.dataset import load_dataset
-    from shadowcarve.fit.frames import load_frames
-    from shadowcarve.fit.metrics import GroundTruth
+    from shadowcarve.fitting.frames import load_frames
+    from shadowcarve.fitting.metrics import GroundTruth
 
     path = Path(args.dataset)
     ds = load_dataset(path if path.is_dir() else ROOT / "data" / args.dataset)

@@ -28,7 +28,7 @@ def _progress():
 def cmd_synth(args: argparse.Namespace) -> int:
     """Render a scene's ground-truth dataset."""
     from .scene.loader import load_scene
-    from .synth.synthesize import synthesize
+    from .synthesis.synthesize import synthesize
 
     start = time.perf_counter()
     scene = load_scene(args.scene, views=args.views, resolution=args.resolution)
@@ -55,9 +55,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
     )
 
     from .data.dataset import load_dataset
-    from .fit.config import PRESETS, difference, resolve
-    from .fit.pipeline import resolve_dataset, run_fit
-    from .fit.report import format_metric
+    from .fitting.config import PRESETS, difference, resolve
+    from .fitting.pipeline import resolve_dataset, run_config, run_fit
+    from .fitting.report import format_metric
 
     flags: dict = {}
     if args.method:
@@ -66,16 +66,21 @@ def cmd_fit(args: argparse.Namespace) -> int:
         flags["shadow_test"] = args.shadow_test
     if args.seed is not None:
         flags["seed"] = args.seed
-    # The presets depend on the number of lights, so the dataset comes first (a scene is
-    # synthesised here once and found in its cache by run_fit).
-    root = resolve_dataset(Path(args.input))
-    lights = len(load_dataset(root).lights)
-    cfg = resolve(args.preset, args.config, flags, lights=lights)
-    if lights > 1:
-        changes = difference(resolve(args.preset, lights=lights), PRESETS[args.preset])
-        print(f"note: the dataset has {lights} lights, so preset {args.preset!r} fits with "
-              + ", ".join(f"{k} = {v}" for k, v in changes.items())
-              + " (fit.config.SEVERAL_LIGHTS; --config overrides it)", file=sys.stderr)
+    if args.resume and args.preset is None and args.config is None and not flags:
+        cfg = run_config(Path(args.out))  # the folder's own configuration
+    else:
+        # The presets depend on the number of lights, so the dataset comes first (a scene
+        # is synthesised here once and found in its cache by run_fit).
+        preset = args.preset or "default"
+        lights = len(load_dataset(resolve_dataset(Path(args.input))).lights)
+        cfg = resolve(preset, args.config, flags, lights=lights)
+        changes = difference(resolve(preset, lights=lights), PRESETS[preset])
+        if changes:
+            print(f"note: the dataset has {lights} lights, so preset {preset!r} fits with "
+                  + ", ".join(f"{k} = {v}" for k, v in changes.items())
+                  + " (fitting.config.SEVERAL_LIGHTS; --config overrides it)", file=sys.stderr)
+    from .api import _fresh_run_dir
+
     out = Path(args.out) if args.out else _fresh_run_dir(Path(args.input))
     columns = (TextColumn("[bold]{task.description}"), BarColumn(),
                TextColumn("{task.completed}/{task.total}"), TextColumn("loss {task.fields[loss]}"),
@@ -112,7 +117,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
 def cmd_inspect(args: argparse.Namespace) -> int:
     """Summarise a dataset and draw its cameras, lights and bounds."""
     from .data.dataset import load_dataset
-    from .fit.pipeline import resolve_dataset
+    from .fitting.pipeline import resolve_dataset
     from .inspect import render, summary
 
     ds = load_dataset(resolve_dataset(Path(args.input)))
@@ -178,15 +183,6 @@ def _gray_level(text: str) -> float:
     return value
 
 
-def _fresh_run_dir(source: Path) -> Path:
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    base = Path("runs") / f"{source.stem}-{stamp}"
-    out, n = base, 1
-    while out.exists():
-        out, n = Path(f"{base}-{n}"), n + 1
-    return out
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="shadowcarve", description="3D shape from binary shadow masks.")
@@ -210,7 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "into data/NAME first, once), extract a mesh, report metrics.")
     fit.add_argument("input", help="scene file (.xml) or dataset folder (transforms.json)")
     fit.add_argument("--out", help="run folder (default: a fresh folder under runs/)")
-    fit.add_argument("--preset", default="default", choices=("quick", "default", "best"))
+    fit.add_argument("--preset", default=None, choices=("quick", "default", "best"),
+                     help="named configuration (default: default; with --resume: the run's own)")
     fit.add_argument("--config", help="TOML file overriding the preset (see docs/fit.md)")
     fit.add_argument("--resume", action="store_true",
                      help="continue an interrupted run in --out from its last finished stage")

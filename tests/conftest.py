@@ -5,6 +5,7 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from shadowcarve.backend import init
@@ -61,3 +62,39 @@ def sphere_scene(tmp_path):
         target = [0.0, 0.3, 0.0]
     """
     return write_scene(tmp_path, body, sidecar)
+
+
+RING = "".join(
+    f'<emitter type="point"><point name="position" x="{2.2 * np.cos(a):.3f}" y="3" '
+    f'z="{2.2 * np.sin(a):.3f}"/><rgb name="intensity" value="40"/></emitter>'
+    for a in np.radians(22.5 + 45 * np.arange(8)))
+BALL = ('<shape type="sphere" id="ball"><point name="center" x="0" y="0.5" z="0"/>'
+        '<float name="radius" value="0.4"/></shape>')
+
+
+def sphere_dataset(folder, views=24, size=32, lights=RING):
+    """A ball of radius 0.4 on a floor, synthesised into ``folder/data``."""
+    from shadowcarve.scene.loader import load_scene
+    from shadowcarve.synthesis.synthesize import synthesize
+
+    sidecar = f"""
+        receivers = ["floor"]
+        [camera]
+        width = {size}
+        height = {size}
+        [orbit]
+        views = {views}
+        radius = 3.0
+        elevation_deg = [3.0, 50.0]
+        target = [0.0, 0.4, 0.0]
+    """
+    scene = load_scene(write_scene(folder / "scene", FLOOR + BALL + lights, sidecar))
+    synthesize(scene, folder / "data")
+    return folder / "data"
+
+
+@pytest.fixture(scope="session")
+def tiny(tmp_path_factory):
+    """A sphere under one light, 8 views of 16 px."""
+    one = '<emitter type="point"><point name="position" x="1.5" y="3" z="1"/></emitter>'
+    return sphere_dataset(tmp_path_factory.mktemp("tiny"), views=8, size=16, lights=one)

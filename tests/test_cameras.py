@@ -77,7 +77,7 @@ def test_orbit_band_and_count():
 
 def test_synthesized_image_is_not_mirrored(tmp_path):
     """A ball at world (+1, +1) seen from +Z lands in the image's top-right quadrant."""
-    from shadowcarve.synth.render import render_cameras
+    from shadowcarve.synthesis.render import render_cameras
 
     body = """
     <sensor type="perspective">

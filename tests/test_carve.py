@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from shadowcarve.data.dataset import load_dataset
-from shadowcarve.fit import carve as carving
-from shadowcarve.fit.frames import load_frames
-from shadowcarve.fit.pipeline import clip_to_receivers
+from shadowcarve.fitting import carve as carving
+from shadowcarve.fitting.frames import load_frames
+from shadowcarve.fitting.pipeline import clip_to_receivers
 from shadowcarve.model.grid import DensityGrid
 
 from .test_fit import sphere_dataset

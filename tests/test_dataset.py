@@ -10,7 +10,7 @@ from PIL import Image
 from shadowcarve.data.dataset import load_dataset, to_json
 from shadowcarve.errors import DatasetError
 from shadowcarve.scene.loader import load_scene
-from shadowcarve.synth.synthesize import synthesize
+from shadowcarve.synthesis.synthesize import synthesize
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from shadowcarve.elements import Bounds
-from shadowcarve.fit.evidence import prune_unsupported, solid_parts, undetermined
-from shadowcarve.fit.frames import thin_fraction, working_width
+from shadowcarve.fitting.evidence import prune_unsupported, solid_parts, undetermined
+from shadowcarve.fitting.frames import thin_fraction, working_width
 from shadowcarve.model.grid import DensityGrid
 
 BOX = Bounds((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))

@@ -11,45 +11,13 @@ import trimesh
 from shadowcarve.cli import main
 from shadowcarve.elements import Bounds
 from shadowcarve.errors import DatasetError, ShadowcarveError
-from shadowcarve.fit.config import PRESETS, difference, merge, resolve
-from shadowcarve.fit.mesh import SURFACE_OPTICAL_DEPTH, extract
-from shadowcarve.fit.pipeline import run_fit
+from shadowcarve.fitting.config import PRESETS, difference, merge, resolve
+from shadowcarve.fitting.mesh import SURFACE_OPTICAL_DEPTH, extract
+from shadowcarve.fitting.pipeline import run_fit
 from shadowcarve.scene.loader import load_scene
-from shadowcarve.synth.synthesize import synthesize
+from shadowcarve.synthesis.synthesize import synthesize
 
-from .conftest import FLOOR, write_scene
-
-RING = "".join(
-    f'<emitter type="point"><point name="position" x="{2.2 * np.cos(a):.3f}" y="3" '
-    f'z="{2.2 * np.sin(a):.3f}"/><rgb name="intensity" value="40"/></emitter>'
-    for a in np.radians(22.5 + 45 * np.arange(8)))
-BALL = ('<shape type="sphere" id="ball"><point name="center" x="0" y="0.5" z="0"/>'
-        '<float name="radius" value="0.4"/></shape>')
-
-
-def sphere_dataset(folder, views=24, size=32, lights=RING):
-    sidecar = f"""
-        receivers = ["floor"]
-        [camera]
-        width = {size}
-        height = {size}
-        [orbit]
-        views = {views}
-        radius = 3.0
-        elevation_deg = [3.0, 50.0]
-        target = [0.0, 0.4, 0.0]
-    """
-    scene = load_scene(write_scene(folder / "scene", FLOOR + BALL + lights, sidecar))
-    synthesize(scene, folder / "data")
-    return folder / "data"
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    """A sphere under one light, 8 views of 16 px."""
-    one = '<emitter type="point"><point name="position" x="1.5" y="3" z="1"/></emitter>'
-    return sphere_dataset(tmp_path_factory.mktemp("tiny"), views=8, size=16, lights=one)
-
+from .conftest import FLOOR, sphere_dataset, write_scene
 
 def shrunk(preset):
     """A preset with every stage cut to 2 iterations and small images."""
@@ -100,20 +68,29 @@ def test_sphere_is_recovered(tmp_path):
 
 
 @pytest.mark.parametrize("area_step", [0.0, None])
-def test_resume_gives_the_same_result(tiny, tmp_path, area_step):
-    """Without the surface-area step, resumed and uninterrupted runs agree node by node.
-    With it (the default, ``None``), same-seed runs are not bitwise stable: measured on
-    this scene, they end in one of two states 0.013 apart in raw value at 28 of the
-    110 592 nodes (docs/results.md, the surface-area step), so only the result is
-    compared there."""
+@pytest.mark.parametrize("cut", ["stage boundary", "mid-stage"])
+def test_resume_gives_the_same_result(tiny, tmp_path, area_step, cut):
+    """A run interrupted (Ctrl-C) and resumed ends where an uninterrupted one does.
+
+    Without the surface-area step, node by node. With it (the default, ``None``),
+    same-seed runs are not bitwise stable (they end in one of two states 0.013 apart in
+    raw value at a few dozen nodes), so only the result is compared there."""
     cfg = shrunk("default")
     if area_step is not None:
         cfg = merge(cfg, {"reg": {"area_step": area_step}}, "test")
     whole = run_fit(tiny, tmp_path / "whole", cfg)
-    # Interrupt after the first stage: keep only what the first stage left.
-    partial = merge(cfg, {"stages": [cfg.stages[0].__dict__]}, "test")
-    run_fit(tiny, tmp_path / "cut", partial)
-    (tmp_path / "cut" / "config.toml").write_text((tmp_path / "whole" / "config.toml").read_text())
+
+    def interrupt_stage(k, stage):
+        if cut == "stage boundary" and k == 1:
+            raise KeyboardInterrupt
+
+    def interrupt_step(k, i, record):
+        if cut == "mid-stage" and k == 1 and i == 0:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_fit(tiny, tmp_path / "cut", cfg, on_stage=interrupt_stage, on_step=interrupt_step)
+    assert not (tmp_path / "cut" / "metrics.json").exists()
     resumed = run_fit(tiny, tmp_path / "cut", cfg, resume=True)
     a = np.load(tmp_path / "whole" / "density.npz")["raw"]
     b = np.load(tmp_path / "cut" / "density.npz")["raw"]
@@ -122,6 +99,28 @@ def test_resume_gives_the_same_result(tiny, tmp_path, area_step):
     else:
         assert np.mean(np.abs(a - b) > 1e-3) < 1e-3  # at most 0.1 % of the nodes differ
     assert resumed["fit"]["mask_iou"] == pytest.approx(whole["fit"]["mask_iou"], abs=1e-3)
+    assert (tmp_path / "cut" / "config.toml").read_text() == \
+        (tmp_path / "whole" / "config.toml").read_text()
+
+
+def test_resume_is_refused_with_another_configuration(tiny, tmp_path, capsys):
+    cfg = shrunk("quick")
+    run_fit(tiny, tmp_path / "run", cfg)
+    before = (tmp_path / "run" / "config.toml").read_text()
+    other = merge(cfg, {"seed": 5}, "test")
+    with pytest.raises(ShadowcarveError, match="another configuration.*seed = 5"):
+        run_fit(tiny, tmp_path / "run", other, resume=True)
+    assert (tmp_path / "run" / "config.toml").read_text() == before  # history kept
+    # The CLI: a different preset is refused in one line with exit status 2.
+    assert main(["fit", str(tiny), "--resume", "--out", str(tmp_path / "run"),
+                 "--preset", "default"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "another configuration" in err[0]
+    # A checkpoint of another dataset or configuration is refused too.
+    from shadowcarve.fitting.trainer import Trainer
+
+    with pytest.raises(ShadowcarveError, match="another configuration or dataset"):
+        Trainer.load(object.__new__(Trainer), tmp_path / "run" / "checkpoint.npz", "other")
 
 
 def test_bad_inputs(tiny, tmp_path, capsys):
@@ -217,10 +216,10 @@ def test_views_and_eval_every(tiny, tmp_path):
 def test_outline_pixels_all_see_the_object(tmp_path):
     """Every pixel marked as certainly seeing the object does see the sphere (exact rays)."""
     from shadowcarve.data.dataset import load_dataset
-    from shadowcarve.fit.carve import carve
-    from shadowcarve.fit.frames import load_frames
-    from shadowcarve.fit.pipeline import clip_to_receivers
-    from shadowcarve.fit.silhouette import object_pixels
+    from shadowcarve.fitting.carve import carve
+    from shadowcarve.fitting.frames import load_frames
+    from shadowcarve.fitting.pipeline import clip_to_receivers
+    from shadowcarve.fitting.silhouette import object_pixels
 
     one = '<emitter type="point"><point name="position" x="1.5" y="3" z="1"/></emitter>'
     ds = load_dataset(sphere_dataset(tmp_path, views=24, size=32, lights=one))
@@ -290,12 +289,12 @@ def test_batched_prediction_and_targets_match_one_at_a_time(tmp_path):
     """Evaluation predicts the frames of a light together and smooths every stage's
     targets in one pass; both must give exactly what one frame / one width at a time gives."""
     from shadowcarve.data.dataset import load_dataset
-    from shadowcarve.fit.evaluate import predict_frames
-    from shadowcarve.fit.frames import load_frames
+    from shadowcarve.fitting.evaluate import predict_frames
+    from shadowcarve.fitting.frames import load_frames
     from shadowcarve.model.grid import DensityGrid
     from shadowcarve.model.shadow import ShadowModel
 
-    root = sphere_dataset(tmp_path, views=6, size=24, lights=RING)
+    root = sphere_dataset(tmp_path, views=6, size=24)
     ds = load_dataset(root)
     grid = DensityGrid(ds.bounds, 8, np.random.default_rng(0).normal(size=(8,) * 3))
     model = ShadowModel(ds.lights, ds.receivers, ds.bounds)

@@ -23,7 +23,7 @@ from shadowcarve.data.masks import (
 )
 from shadowcarve.elements import Light, Receiver
 from shadowcarve.scene.loader import load_scene
-from shadowcarve.synth.synthesize import synthesize
+from shadowcarve.synthesis.synthesize import synthesize
 
 from .conftest import FLOOR, write_scene
 

@@ -5,8 +5,8 @@ import pytest
 
 from shadowcarve.cameras import Intrinsics, look_at
 from shadowcarve.elements import Bounds, Light
-from shadowcarve.fit.frames import FrameSet
-from shadowcarve.fit.level import choose_level
+from shadowcarve.fitting.frames import FrameSet
+from shadowcarve.fitting.level import choose_level
 from shadowcarve.model.grid import DensityGrid
 from shadowcarve.model.shadow import ShadowModel
 

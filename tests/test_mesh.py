@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from shadowcarve.elements import Bounds
-from shadowcarve.fit.mesh import extract, taubin_smooth
+from shadowcarve.fitting.mesh import extract, taubin_smooth
 
 RADIUS = 0.35
 UNIT = Bounds(lo=(0.0, 0.0, 0.0), hi=(1.0, 1.0, 1.0))

@@ -4,8 +4,8 @@ import numpy as np
 import trimesh
 
 from shadowcarve.data.dataset import load_dataset
-from shadowcarve.fit.frames import load_frames
-from shadowcarve.fit.mesh_masks import mask_iou
+from shadowcarve.fitting.frames import load_frames
+from shadowcarve.fitting.mesh_masks import mask_iou
 
 from .test_fit import sphere_dataset
 

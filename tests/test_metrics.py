@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from shadowcarve.fit.frames import chosen_cameras
-from shadowcarve.fit.metrics import GroundTruth, geometry, inside_mesh
+from shadowcarve.fitting.frames import chosen_cameras
+from shadowcarve.fitting.metrics import GroundTruth, geometry, inside_mesh
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import drjit as dr
 import numpy as np
 import pytest
 
-from shadowcarve.fit import regularizers
+from shadowcarve.fitting import regularizers
 
 from .gradcheck import check_gradient
 

@@ -7,8 +7,8 @@ from shadowcarve.data.dataset import load_dataset
 from shadowcarve.errors import SceneError
 from shadowcarve.scene.loader import ground_truth_mesh, load_scene
 from shadowcarve.scene.sidecar import load_sidecar
-from shadowcarve.synth.render import render_cameras
-from shadowcarve.synth.synthesize import synthesize
+from shadowcarve.synthesis.render import render_cameras
+from shadowcarve.synthesis.synthesize import synthesize
 
 from .conftest import FLOOR, SCENES, write_scene
 

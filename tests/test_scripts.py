@@ -27,7 +27,7 @@ def test_pareto_keeps_only_runs_nothing_beats():
 
 
 def test_every_sweep_configuration_is_a_valid_config():
-    from shadowcarve.fit.config import PRESETS, merge
+    from shadowcarve.fitting.config import PRESETS, merge
 
     avt = load("accuracy_vs_time")
     for knob, value, overrides in avt.full_sweep() + avt.quick_sweep():
@@ -38,7 +38,7 @@ def test_no_sweep_row_repeats_the_base():
     """With several lights the default is 96 px without the area step and without the
     supersampled march, so those rows would repeat the base; they become the one-light
     values, and every row differs. With one light every row of the full sweep differs too."""
-    from shadowcarve.fit.config import merge, resolve, to_dict
+    from shadowcarve.fitting.config import merge, resolve, to_dict
 
     avt = load("accuracy_vs_time")
     one, several = avt.small_sweep(1), avt.small_sweep(8)
@@ -104,7 +104,7 @@ def test_one_light_ambiguity_gives_the_same_masks(tmp_path):
 
 def test_mesh_levels_recuts_a_fit(tmp_path):
     """scripts/mesh_levels.py re-cuts a finished fit at the given levels, with GT metrics."""
-    from shadowcarve.fit.pipeline import run_fit
+    from shadowcarve.fitting.pipeline import run_fit
 
     from .test_fit import shrunk, sphere_dataset
 
@@ -120,7 +120,7 @@ def test_mesh_levels_recuts_a_fit(tmp_path):
 
 def test_upsample_jump_evaluates_a_fit_and_its_upsampled_grid(tmp_path):
     """scripts/upsample_jump.py: one line per resolution, the fitted one first."""
-    from shadowcarve.fit.pipeline import run_fit
+    from shadowcarve.fitting.pipeline import run_fit
 
     from .test_fit import shrunk, sphere_dataset
 

@@ -107,7 +107,7 @@ def test_shadow_gradients_through_the_marched_grid():
     """The fit's path: a coarse raw grid, marched post-activated at twice the resolution."""
     import mitsuba as mi
 
-    from shadowcarve.fit.config import PRESETS, shadow_config
+    from shadowcarve.fitting.config import PRESETS, shadow_config
 
     res = 4
     grid = DensityGrid(BOUNDS, res)

@@ -5,7 +5,7 @@ from scipy import ndimage
 
 from shadowcarve.cameras import pixel_rays
 from shadowcarve.scene.loader import load_scene
-from shadowcarve.synth.render import render_cameras
+from shadowcarve.synthesis.render import render_cameras
 
 CENTER, RADIUS, LIGHT = np.array([0.0, 0.5, 0.0]), 0.3, np.array([0.8, 2.0, 0.5])
 

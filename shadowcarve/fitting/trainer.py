@@ -232,19 +232,27 @@ class Trainer:
 
     # -- checkpoints ------------------------------------------------------------------
 
-    def save(self, path: Path) -> None:
-        """Write a checkpoint atomically (a reader never sees half of one)."""
+    def save(self, path: Path, stamp: str = "") -> None:
+        """Write a checkpoint atomically (a reader never sees half of one). ``stamp``
+        identifies the configuration and data it belongs to (see :meth:`load`)."""
         path = Path(path)
         fd, tmp = tempfile.mkstemp(suffix=".npz", dir=path.parent)
         os.close(fd)
         adam = self.adam.state()
         np.savez(tmp, raw=np.asarray(self.grid.raw), res=self.grid.res, m=adam["m"], v=adam["v"],
                  t=adam["t"], stages_done=self.stages_done,
-                 history=json.dumps(self.history.__dict__))
+                 history=json.dumps(self.history.__dict__), stamp=stamp)
         os.replace(tmp, path)
 
-    def load(self, path: Path) -> None:
+    def load(self, path: Path, stamp: str = "") -> None:
+        """Continue from a checkpoint; refused when it was made under another ``stamp``."""
+        from ..errors import ShadowcarveError
+
         data = np.load(path)
+        saved = str(data["stamp"]) if "stamp" in data.files else ""
+        if saved != stamp:
+            raise ShadowcarveError(f"{path} was written for another configuration or dataset "
+                                   "than this run's; start a new run instead of --resume")
         res = int(data["res"])
         self.grid = DensityGrid(self.bounds, res, np.asarray(data["raw"]).reshape((res,) * 3))
         self.adam = Adam.from_state({"m": data["m"], "v": data["v"], "t": data["t"]},

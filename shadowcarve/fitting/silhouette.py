@@ -11,7 +11,7 @@ pixels are the object's partial silhouettes; the fit's ``silhouette`` term asks
 their rays to be blocked (transmittance 0 before the floor), which a thin sheet
 facing the light cannot satisfy from every side.
 
-Only the 3 x 3-uniform pixels of :func:`~shadowcarve.fit.carve.certain_pixels`
+Only the 3 x 3-uniform pixels of :func:`~shadowcarve.fitting.carve.certain_pixels`
 are used, and a floor cell counts as known only when all its observations (and its
 neighbours') agree, so cells on a shadow's edge stay unknown.
 """

@@ -112,7 +112,7 @@ class RegConfig:
     """Keep space that carving proved empty empty (the fit only acts inside the hull)."""
     silhouette: float = 3.0
     """Weight of the outline term: rays of pixels that certainly see the object (their
-    mask disagrees with the floor point behind them, see ``fit/silhouette.py``) should
+    mask disagrees with the floor point behind them, see ``fitting/silhouette.py``) should
     be blocked before the floor: ``mean(object * T^2)``."""
 
 
@@ -147,7 +147,7 @@ class MeshConfig:
     """``fixed``: the level set ``sigma * h = surface_optical_depth``. ``silhouette``:
     of the levels ``ln 2 * f`` for ``f`` in ``fractions``, the one whose mesh
     silhouettes agree best with the fitted density's own opacity silhouettes from 12
-    training cameras (``fit/level.py``). Neither looks at a ground truth."""
+    training cameras (``fitting/level.py``). Neither looks at a ground truth."""
     surface_optical_depth: float = SURFACE_OPTICAL_DEPTH
     """The ``fixed`` rule's optical depth of one voxel length at the surface (default
     0.1: one voxel absorbs 10 % of the light)."""
@@ -165,7 +165,7 @@ class MeshConfig:
 
 @dataclass(frozen=True)
 class EvidenceConfig:
-    """What to do with material that no observation needs (``fit/evidence.py``)."""
+    """What to do with material that no observation needs (``fitting/evidence.py``)."""
 
     prune: bool = True
     """Remove the parts of the fitted solid whose removal leaves the training masks'

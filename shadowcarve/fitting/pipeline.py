@@ -27,7 +27,8 @@ from ..model.shadow import ShadowConfig, ShadowModel
 from ..scene.meshes import write_mesh_atomic
 from . import report
 from .carve import OPAQUE_PER_VOXEL, carve
-from .config import PRESETS, FitConfig, load_toml, merge, save_toml, shadow_config
+from .config import (FitConfig, difference, load_toml, merge, save_toml,
+                     shadow_config, to_dict)
 from .evaluate import heldout_metrics, predict_frame
 from .evidence import TrainingError, prune_unsupported, undetermined
 from .frames import FrameSet, load_frames
@@ -64,7 +65,7 @@ def resolve_dataset(source: Path, data_root: Path = Path("data"), progress=None)
     if stamp.is_file() and stamp.read_text() == digest and (out / "transforms.json").is_file():
         return out
     from ..scene.loader import load_scene
-    from ..synth.synthesize import synthesize
+    from ..synthesis.synthesize import synthesize
 
     scene = load_scene(source)
     synthesize(scene, out, progress=progress)
@@ -205,6 +206,36 @@ def write_jsonl(path: Path, trainer: Trainer) -> None:
             fh.write(json.dumps({"kind": "eval", **rec}) + "\n")
 
 
+def run_config(out: Path) -> FitConfig:
+    """The configuration a run folder was made with (its ``config.toml``)."""
+    path = Path(out) / "config.toml"
+    if not path.is_file():
+        raise ShadowcarveError(f"--resume: {out} has no run to resume (no config.toml)")
+    return merge(FitConfig(), load_toml(path), str(path))
+
+
+def check_resume(out: Path, cfg: FitConfig) -> None:
+    """Refuse to resume ``out`` with a configuration other than its own, naming the
+    first differences."""
+    changes = difference(cfg, run_config(out))
+    if changes:
+        shown = ", ".join(f"{k} = {v!r}" for k, v in list(changes.items())[:3])
+        more = f" and {len(changes) - 3} more" if len(changes) > 3 else ""
+        raise ShadowcarveError(f"--resume: {out} was made with another configuration "
+                               f"(this one has {shown}{more}); resume without --preset, "
+                               "--config or flags, or start a new --out")
+
+
+def run_stamp(cfg: FitConfig, ds: Dataset) -> str:
+    """Hash of a configuration and of a dataset's description and masks: what a
+    checkpoint must match to be resumed."""
+    h = hashlib.sha256(json.dumps(to_dict(cfg), sort_keys=True).encode())
+    h.update((Path(ds.root) / "transforms.json").read_bytes())
+    for frame in ds.frames:
+        h.update((Path(ds.root) / frame.shadow_mask_path).read_bytes())
+    return h.hexdigest()[:16]
+
+
 def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("data"),
             on_stage=None, on_step=None) -> dict:
     """Run a whole fit and return its metrics (also written to ``out/metrics.json``).
@@ -214,11 +245,13 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
     start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    if resume and not (out / "config.toml").is_file():
-        raise ShadowcarveError(f"--resume: {out} has no run to resume (no config.toml)")
-    save_toml(cfg, out / "config.toml")
+    if resume:
+        check_resume(out, cfg)
+    else:
+        save_toml(cfg, out / "config.toml")
     root = resolve_dataset(Path(source), Path(data_root))
     ds = load_dataset(root)
+    stamp = run_stamp(cfg, ds)
     frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views,
                          cfg.data.min_image_size, cfg.data.max_thin_fraction)
     bounds, bounds_from = choose_bounds(ds, frames, cfg)
@@ -245,12 +278,12 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
     else:
         trainer = Trainer(frames, ds.lights, ds.receivers, bounds, cfg, hull, evaluate=evaluator)
         if resume and (out / CHECKPOINT).is_file():
-            trainer.load(out / CHECKPOINT)
+            trainer.load(out / CHECKPOINT, stamp)
         for k in range(trainer.stages_done, len(cfg.stages)):
             if on_stage is not None:
                 on_stage(k, cfg.stages[k])
             trainer.run_stage(k, on_step)
-            trainer.save(out / CHECKPOINT)
+            trainer.save(out / CHECKPOINT, stamp)
             write_jsonl(out / "metrics.jsonl", trainer)
         grid = trainer.grid
         if cfg.evidence.prune:
@@ -281,7 +314,7 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
 
 def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet,
           cfg: FitConfig) -> tuple[DensityGrid, dict]:
-    """The fitted grid without its unsupported parts (``fit/evidence.py``), and a record of
+    """The fitted grid without its unsupported parts (``fitting/evidence.py``), and a record of
     what was removed; with a ground truth the record also has the unpruned mesh's
     geometry numbers, so every run shows what pruning changed."""
     grid = trainer.grid
@@ -318,8 +351,7 @@ def load_run(run: Path, check_files: bool = True) -> tuple[Dataset, DensityGrid,
         res = int(data["resolution"])
         grid = DensityGrid(Bounds.from_json(data["bounds"].tolist()), res,
                            np.asarray(data["raw"], np.float32).reshape((res,) * 3))
-    cfg = merge(PRESETS["default"], load_toml(run / "config.toml"), str(run))
-    return ds, grid, cfg
+    return ds, grid, run_config(run)
 
 
 def finish_outputs(ctx: RunContext, evaluator: Evaluator, grid, mesh, carve_grid, carve_mesh,
