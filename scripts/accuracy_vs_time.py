@@ -135,7 +135,7 @@ def scene_lights(scene: str) -> int:
 
     init("cpu")
     from shadowcarve.data.dataset import load_dataset
-    from shadowcarve.fitting.pipeline import resolve_dataset
+    from shadowcarve.data.cache import resolve_dataset
 
     return len(load_dataset(resolve_dataset(Path(f"scenes/{scene}.xml"))).lights)
 

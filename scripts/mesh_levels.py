@@ -32,11 +32,13 @@ def silhouettes(ds, grid, meshes, cfg):
     ratio)] per mesh (the density as the run's forward model marches it)."""
     from shadowcarve.fitting import level
     from shadowcarve.fitting.config import shadow_config
+    from shadowcarve.fitting.evaluate import evaluation_samples
     from shadowcarve.fitting.frames import load_frames
     from shadowcarve.model.shadow import ShadowModel
 
     origins, directions = level.camera_rays(load_frames(ds, cfg.data.image_size, 10))
-    model = ShadowModel(ds.lights, ds.receivers, grid.bounds, shadow_config(cfg))
+    model = ShadowModel(ds.lights, ds.receivers, grid.bounds,
+                        shadow_config(cfg, evaluation_samples(cfg)))
     seen, hits = level.silhouettes(model, grid.marched(cfg.model.supersample), meshes,
                                    origins, directions)
     return [(np.count_nonzero(hit & seen) / max(np.count_nonzero(hit | seen), 1),
@@ -58,11 +60,11 @@ def main() -> int:
 
     from shadowcarve.fitting.mesh import density_level, extract
     from shadowcarve.fitting.metrics import GroundTruth, geometry
-    from shadowcarve.fitting.pipeline import load_run, mesh_field
+    from shadowcarve.fitting.runs import load_run
 
     for run in map(Path, args.runs):
         ds, grid, cfg = load_run(run, check_files=False)
-        sigma = mesh_field(cfg, grid).sigma_numpy()  # the field the run's mesh was cut from
+        sigma = grid.marched(cfg.model.supersample).sigma_numpy()  # what the mesh is cut from
         meshes = [extract(sigma, grid.bounds, density_level(grid.voxel_size, tau),
                           smooth_pairs=cfg.mesh.smooth_pairs) for tau in args.optical_depths]
         gt = GroundTruth(trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")) \

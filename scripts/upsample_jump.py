@@ -30,16 +30,18 @@ def main() -> int:
 
     init("cpu")
     from shadowcarve.fitting.config import shadow_config
+    from shadowcarve.fitting.evaluate import evaluation_samples
     from shadowcarve.fitting.evaluate import heldout_metrics
     from shadowcarve.fitting.frames import load_frames
-    from shadowcarve.fitting.pipeline import load_run
+    from shadowcarve.fitting.runs import load_run
     from shadowcarve.model.shadow import ShadowModel
 
     ds, grid, cfg = load_run(args.run)
     res = grid.res
     frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views)
     heldout = [int(i) for i in np.flatnonzero(frames.heldout)]
-    model = ShadowModel(ds.lights, ds.receivers, grid.bounds, shadow_config(cfg))
+    model = ShadowModel(ds.lights, ds.receivers, grid.bounds,
+                        shadow_config(cfg, evaluation_samples(cfg)))
     for r in [res, *args.res]:
         g = grid if r == res else grid.upsampled(r)
         numbers = heldout_metrics(model, g.marched(cfg.model.supersample), ds, heldout)

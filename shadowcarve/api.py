@@ -72,7 +72,7 @@ def load_dataset(source):
     or a scene file's dataset (synthesised into ``data/NAME`` on first use)."""
     _ensure_backend()
     from .data.dataset import load_dataset as load
-    from .fitting.pipeline import resolve_dataset
+    from .data.cache import resolve_dataset
 
     return load(resolve_dataset(Path(source)))
 
@@ -103,7 +103,8 @@ def fit(source, out=None, preset: str | None = None, config=None, overrides: dic
     _ensure_backend()
     from .errors import ShadowcarveError
     from .fitting.config import resolve
-    from .fitting.pipeline import run_config, run_fit
+    from .fitting.pipeline import run_fit
+    from .fitting.runs import run_config
 
     if resume and out is None:
         raise ShadowcarveError("resume needs the run folder (out)")

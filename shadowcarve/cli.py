@@ -56,7 +56,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
     from .data.dataset import load_dataset
     from .fitting.config import PRESETS, difference, resolve
-    from .fitting.pipeline import resolve_dataset, run_config, run_fit
+    from .data.cache import resolve_dataset
+    from .fitting.pipeline import run_fit
+    from .fitting.runs import run_config
     from .fitting.report import format_metric
 
     flags: dict = {}
@@ -117,7 +119,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
 def cmd_inspect(args: argparse.Namespace) -> int:
     """Summarise a dataset and draw its cameras, lights and bounds."""
     from .data.dataset import load_dataset
-    from .fitting.pipeline import resolve_dataset
+    from .data.cache import resolve_dataset
     from .inspect import render, summary
 
     ds = load_dataset(resolve_dataset(Path(args.input)))

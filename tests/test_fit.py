@@ -14,10 +14,8 @@ from shadowcarve.errors import DatasetError, ShadowcarveError
 from shadowcarve.fitting.config import PRESETS, difference, merge, resolve
 from shadowcarve.fitting.mesh import SURFACE_OPTICAL_DEPTH, extract
 from shadowcarve.fitting.pipeline import run_fit
-from shadowcarve.scene.loader import load_scene
-from shadowcarve.synthesis.synthesize import synthesize
 
-from .conftest import FLOOR, sphere_dataset, write_scene
+from .conftest import sphere_dataset
 
 def shrunk(preset):
     """A preset with every stage cut to 2 iterations and small images."""
@@ -246,9 +244,9 @@ def read_vol(path) -> np.ndarray:
     return np.frombuffer(raw[48:], "<f4").reshape(nz, ny, nx)
 
 
-def test_mesh_level_follows_the_configured_rule(tiny, tmp_path):
+def test_mesh_is_cut_at_the_configured_level(tiny, tmp_path):
     base = run_fit(tiny, tmp_path / "a", shrunk("quick"))
-    assert base["level"]["rule"] == "fixed" and base["surface_optical_depth"] == SURFACE_OPTICAL_DEPTH
+    assert base["surface_optical_depth"] == SURFACE_OPTICAL_DEPTH
     # The mesh is the level set of the marched field, which density.vol holds.
     bounds = Bounds.from_json(base["bounds"])
     pairs = shrunk("quick").mesh.smooth_pairs
@@ -257,30 +255,11 @@ def test_mesh_level_follows_the_configured_rule(tiny, tmp_path):
                       smooth_pairs=pairs)
     mesh = trimesh.load(tmp_path / "a" / "mesh.ply", force="mesh")
     assert len(mesh.faces) > 100 and mesh.volume == pytest.approx(marched.volume, rel=1e-6)
-    nodes = run_fit(tiny, tmp_path / "n", merge(shrunk("quick"), {"mesh": {"source": "nodes"}},
-                                                "test"))
-    assert nodes["level"]["source"] == "nodes"
-    with np.load(tmp_path / "n" / "density.npz") as saved:
-        cut = extract(saved["sigma"], bounds, nodes["density_level"], smooth_pairs=pairs)
-    assert trimesh.load(tmp_path / "n" / "mesh.ply", force="mesh").volume == \
-        pytest.approx(cut.volume, rel=1e-6)
-    assert abs(cut.volume - marched.volume) > 1e-3 * marched.volume
     half = 0.5 * SURFACE_OPTICAL_DEPTH
     cfg = merge(shrunk("quick"), {"mesh": {"surface_optical_depth": half}}, "test")
     lower = run_fit(tiny, tmp_path / "b", cfg)
     assert lower["density_level"] == pytest.approx(base["density_level"] * 0.5)
     assert lower["surface_optical_depth"] == half
-    chosen = run_fit(tiny, tmp_path / "c", merge(shrunk("quick"), {"mesh": {"rule": "silhouette"}},
-                                                 "test"))
-    agreement = chosen["level"]["silhouette_iou"]
-    assert chosen["level"]["rule"] == "silhouette" and len(agreement) == 4
-    assert agreement[f"{chosen['surface_optical_depth']:.4g}"] == max(agreement.values())
-    with np.load(tmp_path / "c" / "density.npz") as saved:
-        assert float(saved["density_level"]) == pytest.approx(chosen["density_level"])
-    with pytest.raises(ShadowcarveError):
-        merge(shrunk("quick"), {"mesh": {"rule": "lowest"}}, "test")
-    with pytest.raises(ShadowcarveError):
-        merge(shrunk("quick"), {"mesh": {"source": "raw"}}, "test")
     with pytest.raises(ShadowcarveError):
         merge(shrunk("quick"), {"mesh": {"surface_optical_depth": 0.0}}, "test")
 
@@ -309,15 +288,25 @@ def test_batched_prediction_and_targets_match_one_at_a_time(tmp_path):
         np.testing.assert_array_equal(many[sigma], fs.targets(sigma))
 
 
-def test_surface_area_term_enters_the_loss(tiny, tmp_path):
-    """``reg.area`` is part of the optimised loss (opt-in; off in every preset)."""
-    assert all(p.reg.area == 0 for p in PRESETS.values())
-    extra = []
-    for area in (0.0, 0.05):
-        cfg = merge(shrunk("quick"), {"reg": {"area": area}}, "test")
-        run_fit(tiny, tmp_path / f"a{area}", cfg)
-        steps = [json.loads(line) for line in (tmp_path / f"a{area}" / "metrics.jsonl")
-                 .read_text().splitlines()]
-        first = next(s for s in steps if s["kind"] == "step")
-        extra.append(first["loss"] - first["mask_loss"])
-    assert extra[1] > extra[0] + 1e-4
+@pytest.mark.parametrize("overrides, message", [
+    ({"data": {"image_size": "96"}}, "data.image_size must be int, not str"),
+    ({"data": {"image_size": -1}}, "data.image_size must be >= 0"),
+    ({"optim": {"init_opacity": 1.5}}, "optim.init_opacity must be <= 0.999"),
+    ({"reg": {"hull": 1}}, "reg.hull must be bool"),
+    ({"method": "sculpt"}, "method must be one of"),
+    ({"stages": [{"resolution": 16, "sigma_px": 1.0, "iterations": 5}]}, r"needs \['lr'\]"),
+    ({"stages": [{"resolution": 16.5, "sigma_px": 1.0, "iterations": 5, "lr": 0.1}]},
+     r"stages\[0\].resolution must be int"),
+    ({"bounds": [[0, 0, 0], [1, -1, 1]]}, "bounds must be"),
+    ({"mesh": {"source": "nodes"}}, "unknown key"),
+    ({"data": 3}, "data must be a table"),
+])
+def test_config_values_are_checked_against_their_fields(overrides, message):
+    with pytest.raises(ShadowcarveError, match=message) as caught:
+        merge(PRESETS["quick"], overrides, "here")
+    assert "\n" not in str(caught.value) and str(caught.value).startswith("here: ")
+
+
+def test_ints_are_taken_where_floats_are_expected():
+    cfg = merge(PRESETS["quick"], {"optim": {"init_opacity": 0}, "reg": {"tv": 0}}, "here")
+    assert cfg.optim.init_opacity == 0.0 and isinstance(cfg.reg.tv, float)

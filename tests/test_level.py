@@ -1,12 +1,11 @@
 """The mesh level rule: the silhouette rule against an analytic density."""
 
 import numpy as np
-import pytest
 
 from shadowcarve.cameras import Intrinsics, look_at
 from shadowcarve.elements import Bounds, Light
 from shadowcarve.fitting.frames import FrameSet
-from shadowcarve.fitting.level import choose_level
+from shadowcarve.fitting.level import camera_rays, silhouette_agreement
 from shadowcarve.model.grid import DensityGrid
 from shadowcarve.model.shadow import ShadowModel
 
@@ -39,7 +38,7 @@ def opacity_radius(peak):
     return float(np.interp(-np.log(2), -tau, b))
 
 
-def test_silhouette_rule_cuts_where_the_density_looks_opaque():
+def test_the_best_silhouette_level_is_where_the_density_looks_opaque():
     grid0 = DensityGrid(BOUNDS, RES)
     h = grid0.voxel_size
     peak = 3.0 / h  # opaque core: optical depth 3 per voxel
@@ -50,15 +49,13 @@ def test_silhouette_rule_cuts_where_the_density_looks_opaque():
                        grid0.activation)
     light = Light(type="point", position=(0.0, 5.0, 0.0), intensity=(1.0, 1.0, 1.0))
     model = ShadowModel([light], [], BOUNDS)
-    choice = choose_level("silhouette", np.log(2), CANDIDATES, model, grid, grid,
-                          grid.voxel_size, frames_around())
+    origins, directions = camera_rays(frames_around())
+    taus = [f * np.log(2) for f in CANDIDATES]
+    scores = silhouette_agreement(model, grid, grid, grid.voxel_size, origins, directions, taus)
     # Each candidate level set is a sphere; the one closest to the analytic opacity
-    # silhouette is the right cut, and the ramp puts it below sigma h = ln 2.
+    # silhouette agrees best, and the ramp puts it below sigma h = ln 2.
     radii = [R_EDGE - (R_EDGE - R_CORE) * f * np.log(2) / (peak * h) for f in CANDIDATES]
-    best = CANDIDATES[int(np.argmin(np.abs(np.array(radii) - opacity_radius(peak))))]
-    assert choice.optical_depth == pytest.approx(best * np.log(2))
-    assert best < 1.0
-    assert max(choice.agreement.values()) > 0.9
-    fixed = choose_level("fixed", np.log(2), CANDIDATES, model, grid, grid, grid.voxel_size,
-                         frames_around())
-    assert fixed.optical_depth == np.log(2) and fixed.agreement == {}
+    best = int(np.argmin(np.abs(np.array(radii) - opacity_radius(peak))))
+    assert int(np.argmax(scores)) == best
+    assert CANDIDATES[best] < 1.0
+    assert max(scores) > 0.9

@@ -9,8 +9,6 @@ which checks it and fails with a one-line :class:`DatasetError`.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +17,7 @@ import numpy as np
 from ..cameras import Intrinsics
 from ..elements import Bounds, Light, Receiver
 from ..errors import DatasetError
+from ..files import write_atomic
 from . import images
 
 FORMAT_NAME = "shadowcarve"
@@ -109,12 +108,7 @@ def to_json(ds: Dataset) -> dict:
 def write_transforms(ds: Dataset) -> Path:
     """Write ``ds.root / transforms.json`` atomically and return its path."""
     path = Path(ds.root) / "transforms.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
-    with os.fdopen(fd, "w") as fh:
-        json.dump(to_json(ds), fh, indent=1)
-        fh.write("\n")
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(to_json(ds), indent=1) + "\n")
     return path
 
 

@@ -2,34 +2,21 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
+from ..files import atomically
+
 #: Single channel name of depth EXRs (read by OpenEXR, OpenCV and Mitsuba as gray).
 DEPTH_CHANNEL = "Y"
-
-
-def _atomic(path: Path, write) -> None:
-    """Call ``write(tmp_path)`` and rename into place, so no reader sees a partial file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def write_mask(path: Path, mask: np.ndarray) -> None:
     """Write a boolean mask, shape (h, w), as an 8-bit PNG (255 = True)."""
     img = Image.fromarray(np.where(mask, 255, 0).astype(np.uint8), mode="L")
-    _atomic(Path(path), lambda p: img.save(p, format="PNG"))
+    atomically(Path(path), lambda p: img.save(p, format="PNG"))
 
 
 def read_gray(path: Path) -> np.ndarray:
@@ -58,7 +45,7 @@ def write_rgb(path: Path, linear_rgb: np.ndarray, noise: float = 0.0, seed=0) ->
         noisy = encoded + rng.normal(0.0, noise * 255.0, encoded.shape)
         encoded = np.clip(np.round(noisy), 0, 255).astype(np.uint8)
     img = Image.fromarray(encoded, mode="RGB")
-    _atomic(Path(path), lambda p: img.save(p, format="PNG"))
+    atomically(Path(path), lambda p: img.save(p, format="PNG"))
 
 
 def read_rgb(path: Path) -> np.ndarray:
@@ -78,7 +65,7 @@ def write_depth(path: Path, depth: np.ndarray) -> None:
         with OpenEXR.File(header, {DEPTH_CHANNEL: data}) as f:
             f.write(tmp)
 
-    _atomic(Path(path), write)
+    atomically(Path(path), write)
 
 
 def read_depth(path: Path) -> np.ndarray:

@@ -1,12 +1,16 @@
 """Configuration of a fit: one small dataclass per stage of the pipeline, and presets.
 
-Precedence: command-line flags override a ``--config`` TOML file, which overrides
-the preset. The exact configuration used is written to ``RUN/config.toml``.
+Precedence: keyword overrides (the CLI's flags) beat a ``--config`` TOML file, which
+beats the preset with its adaptation to the dataset (:data:`SEVERAL_LIGHTS`). The exact
+configuration used is written to ``RUN/config.toml``, and a resumed run reads it back.
+Every value is checked against its field's type and range (:func:`check`). Measured
+effects of the settings are in docs/fit.md, not here.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,24 +21,28 @@ from ..tomlfile import read_toml
 from .mesh import SURFACE_OPTICAL_DEPTH
 
 
+def _range(lo=None, hi=None, choices=None) -> dict:
+    """Field metadata: the allowed interval (inclusive) or choices of a value."""
+    return {"lo": lo, "hi": hi, "choices": choices}
+
+
 @dataclass(frozen=True)
 class DataConfig:
     """Which pixels the fit sees."""
 
-    image_size: int = 0
+    image_size: int = field(default=0, metadata=_range(0))
     """Working image width in pixels (masks are box-filtered down to it; height keeps the
-    aspect); 0 chooses it from the masks: the smallest width, from ``min_image_size`` up,
-    at which at most ``max_thin_fraction`` of the shadow pixels lie in parts narrower
-    than two working pixels (``frames.working_width``), so thin legs and rods are not
-    erased while compact objects are fitted at a small, fast size."""
-    min_image_size: int = 64
+    aspect); 0 chooses it from the masks (``frames.working_width``): the smallest width
+    from ``min_image_size`` up at which at most ``max_thin_fraction`` of the shadow pixels
+    lie in parts narrower than two working pixels, so thin legs and rods survive while
+    compact objects are fitted at a small size."""
+    min_image_size: int = field(default=64, metadata=_range(1))
     """Smallest width the automatic choice takes."""
-    max_thin_fraction: float = 0.25
-    """Largest share of shadow pixels the automatic choice lets lie in sub-two-pixel
-    parts."""
-    holdout_every: int = 10
+    max_thin_fraction: float = field(default=0.25, metadata=_range(0.0, 1.0))
+    """Largest share of shadow pixels the automatic choice lets lie in sub-two-pixel parts."""
+    holdout_every: int = field(default=10, metadata=_range(0))
     """Every n-th camera (all its frames) is held out for evaluation; 0 holds out none."""
-    views: int = 0
+    views: int = field(default=0, metadata=_range(0))
     """Train on this many of the training cameras, evenly spread (0: all of them)."""
 
 
@@ -42,12 +50,12 @@ class DataConfig:
 class CarveConfig:
     """Conservative shadow carving (baseline, bounds and the fit's allowed region)."""
 
-    resolution: int = 64
-    """Voxels per axis of the carving grid."""
-    iterations: int = 20
+    resolution: int = field(default=32, metadata=_range(2, 512))
+    """Voxels per axis of the carving grid (also of the rough hull that finds bounds)."""
+    iterations: int = field(default=20, metadata=_range(0))
     """Most rounds of carving (each can expose more lit floor to the next); stops when
     a round carves nothing."""
-    start_margin: float = 0.05
+    start_margin: float = field(default=0.05, metadata=_range(0.0, 1.0))
     """Margin of the derived bounds around the carved hull, as a fraction of its extent."""
 
 
@@ -55,29 +63,31 @@ class CarveConfig:
 class Stage:
     """One stage of the coarse-to-fine schedule."""
 
-    resolution: int
+    resolution: int = field(metadata=_range(2, 1024))
     """Grid nodes per axis."""
-    sigma_px: float
+    sigma_px: float = field(metadata=_range(0.0))
     """Width of the signed-distance smoothing of the target masks, in working-image pixels."""
-    iterations: int
+    iterations: int = field(metadata=_range(0))
     """Optimiser steps."""
-    lr: float
+    lr: float = field(metadata=_range(1e-9))
     """Adam learning rate (raw units), decayed by ``lr_decay`` over the stage."""
-    samples_per_voxel: float = 2.0
-    """Camera and light samples per voxel length along a ray."""
+    samples_per_voxel: float = field(default=2.0, metadata=_range(0.1, 64.0))
+    """Camera and light samples per voxel length along a ray (training and evaluation)."""
 
 
 @dataclass(frozen=True)
 class OptimConfig:
     """Optimiser and batches."""
 
-    rays_per_batch: int = 8192
+    rays_per_batch: int = field(default=8192, metadata=_range(64))
     """Camera rays per step (in 8 x 8 pixel tiles from random training frames)."""
-    lr_decay: float = 0.5
+    lr_decay: float = field(default=0.5, metadata=_range(1e-6, 1.0))
     """Learning-rate factor reached at the end of each stage (exponential decay)."""
-    beta1: float = 0.9
-    beta2: float = 0.99
-    init_opacity: float = 0.9
+    beta1: float = field(default=0.9, metadata=_range(0.0, 0.999999))
+    """Adam's first-moment decay."""
+    beta2: float = field(default=0.99, metadata=_range(0.0, 0.999999))
+    """Adam's second-moment decay."""
+    init_opacity: float = field(default=0.9, metadata=_range(0.0, 0.999))
     """Opacity per voxel of the initial density inside the carved hull (0 starts empty)."""
 
 
@@ -85,34 +95,19 @@ class OptimConfig:
 class RegConfig:
     """Regularisers, each weighted against the mean squared mask error."""
 
-    tv: float = 1e-3
+    tv: float = field(default=1e-3, metadata=_range(0.0))
     """Total variation of the raw grid (smoothness)."""
-    binary: float = 0.0
-    """Pushes every voxel's opacity toward 0 or 1: ``mean(alpha (1 - alpha))``. Off by
-    default: with the shadow bias at 4 voxels it cost IoU on the bundled scenes (at
-    0.05, bunny_lights8 fell from 0.86 to 0.66; docs/fit.md, regularisers)."""
-    sparsity: float = 0.0
-    """Prefers empty space: ``mean(alpha)`` (cavities are filled at mesh extraction)."""
-    area: float = 0.0
-    """Prefers less surface: the opacity field's total variation, in box faces
-    (``regularizers.surface_area``). At 1e-3: volumetric IoU up on 8 of the 10 bundled
-    scenes (bunny 0.707 -> 0.742), down on the torus (0.697 -> 0.640, its tube thins)
-    and the sun bunny; Chamfer worse on 5 (measured with ``area_step = 0``). Off: it also
-    makes runs with the same seed differ, and ``area_step`` (the same area, outside Adam)
-    replaced it (docs/results.md, the surface-area prior and step)."""
-    area_step: float = 0.1
+    area_step: float = field(default=0.1, metadata=_range(0.0))
     """Size of a plain-gradient step down the opacity field's surface area after each
-    Adam step, as a fraction of the learning rate where the area's gradient is at its
-    RMS (``regularizers.surface_area_step``): the surface moves, space where the area
-    does not change barely does. Against 0: volumetric IoU up on the bunny (0.707 ->
-    0.722), the 8-light bunny and the torus (0.697 -> 0.755), at some cost in held-out mask
-    IoU (docs/fit.md, regularisers). Off in every preset with several lights
-    (``SEVERAL_LIGHTS``)."""
+    Adam step, as a fraction of the learning rate where the area's gradient is at its RMS
+    (``regularizers.surface_area_step``): among shapes that cast the same shadows it
+    prefers the one with the least surface, which with one light is the solid rather
+    than material grown toward the light."""
     hull: bool = True
     """Keep space that carving proved empty empty (the fit only acts inside the hull)."""
-    silhouette: float = 3.0
+    silhouette: float = field(default=3.0, metadata=_range(0.0))
     """Weight of the outline term: rays of pixels that certainly see the object (their
-    mask disagrees with the floor point behind them, see ``fitting/silhouette.py``) should
+    mask disagrees with the floor point behind them, ``fitting/silhouette.py``) should
     be blocked before the floor: ``mean(object * T^2)``."""
 
 
@@ -120,47 +115,27 @@ class RegConfig:
 class ModelConfig:
     """How the forward model sees the grid (``model/shadow.py``, ``DensityGrid.marched``)."""
 
-    supersample: int = 2
+    supersample: int = field(default=2, metadata=_range(1, 4))
     """Rays march a grid this many times finer per axis whose nodes are the activation
     of the linearly upsampled raw values (post-activation): sharper surfaces for the
     same parameters. Samples per coarse voxel, the shadow bias and the light map's
     resolution stay as they are at 1."""
-    shadow_bias_voxels: float = 4.0
+    shadow_bias_voxels: float = field(default=4.0, metadata=_range(0.0, 64.0))
     """Transmittance test: light path skipped next to a camera sample, in voxels of the
-    fit's grid (``ShadowConfig.shadow_bias_voxels``). A short bias lets a lit face
-    shadow itself through its own density ramp, which erodes lit faces as the fit goes
-    on; 4 was best of 2, 3, 4 and 6 on the bundled scenes (docs/fit.md)."""
+    fit's grid. A short bias lets a lit face shadow itself through its own density
+    ramp, which erodes lit faces as the fit goes on."""
 
 
 @dataclass(frozen=True)
 class MeshConfig:
     """Where the mesh is cut from the fitted density."""
 
-    source: str = "marched"
-    """Which field is cut: ``marched``, the field the forward model marches
-    (``model.supersample`` times finer, post-activation; what ``density.vol`` holds), or
-    ``nodes``, the fit's own grid (until the tenth session). The level is the same
-    extinction either way (``sigma * h`` with ``h`` the fit's voxel size). Over nine
-    bundled scenes and the test sphere, the best mean volumetric IoU of the marched cuts
-    (0.728, at 0.07) beat the nodes' best (0.722, also at 0.07; docs/fit.md, step 5)."""
-    rule: str = "fixed"
-    """``fixed``: the level set ``sigma * h = surface_optical_depth``. ``silhouette``:
-    of the levels ``ln 2 * f`` for ``f`` in ``fractions``, the one whose mesh
-    silhouettes agree best with the fitted density's own opacity silhouettes from 12
-    training cameras (``fitting/level.py``). Neither looks at a ground truth."""
-    surface_optical_depth: float = SURFACE_OPTICAL_DEPTH
-    """The ``fixed`` rule's optical depth of one voxel length at the surface (default
-    0.1: one voxel absorbs 10 % of the light)."""
-    fractions: tuple = (1.0, 0.5, 0.25, 0.1)
-    """The ``silhouette`` rule's candidates, as fractions of ln 2 (one voxel absorbs
-    half the light)."""
-    smooth_pairs: int = 10
-    """Taubin smoothing of the cut mesh, in shrink-and-inflate pairs (``fit.mesh.
-    taubin_smooth``), for the fit's mesh and the carving baseline's alike; 0: none. It
-    takes out the terracing of a cut through voxels (a voxelised sphere's area +7.9 %
-    -> +1.0 % at 32³, volume within 0.2 %). On the ten bundled scenes' fits (twelfth
-    session, docs/results.md) it moves the one-light scenes by under 0.001 IoU and
-    the several-light ones by +0.003-0.004 (docs/fit.md, step 5, has the sweep)."""
+    surface_optical_depth: float = field(default=SURFACE_OPTICAL_DEPTH, metadata=_range(1e-6))
+    """The surface is the level set of the marched field (what ``density.vol`` holds)
+    where one voxel length of the fit's grid has this optical depth."""
+    smooth_pairs: int = field(default=10, metadata=_range(0, 1000))
+    """Taubin smoothing of the cut mesh, in shrink-and-inflate pairs
+    (``mesh.taubin_smooth``), for the fit's mesh and the carving baseline's alike; 0: none."""
 
 
 @dataclass(frozen=True)
@@ -170,26 +145,25 @@ class EvidenceConfig:
     prune: bool = True
     """Remove the parts of the fitted solid whose removal leaves the training masks'
     error unchanged (floaters, pieces hidden in the object's own shadow)."""
-    min_pixels_per_frame: float = 0.25
+    min_pixels_per_frame: float = field(default=0.25, metadata=_range(0.0))
     """A part stays when taking it out raises the squared training-mask error by at
-    least this many pixels per training frame (a quarter of a pixel in every frame: far
-    below what a real part's shadow and outline change, far above the soft remainder
-    of a floater)."""
+    least this many pixels per training frame."""
 
 
 @dataclass(frozen=True)
 class FitConfig:
     """Everything a fit needs."""
 
-    method: str = "fit"
+    method: str = field(default="fit", metadata=_range(choices=("fit", "carve")))
     """``fit`` (optimise) or ``carve`` (conservative carving only)."""
-    shadow_test: str = "transmittance"
+    shadow_test: str = field(default="transmittance",
+                             metadata=_range(choices=("transmittance", "depth")))
     """``transmittance`` or ``depth`` (the seed's test)."""
-    seed: int = 0
+    seed: int = field(default=0, metadata=_range(0))
     """Random seed of the batches and jitter."""
     bounds: list | None = None
     """Explicit bounds ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]`` (overrides ``bounds_from``)."""
-    bounds_from: str = "auto"
+    bounds_from: str = field(default="auto", metadata=_range(choices=("auto", "dataset", "carve")))
     """``carve``: the box of a carved hull grown from the region the cameras see;
     ``dataset``: the dataset's ``bounds``; ``auto``: the dataset's if it has them, else carve."""
     data: DataConfig = field(default_factory=DataConfig)
@@ -201,53 +175,31 @@ class FitConfig:
     evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
     stages: tuple[Stage, ...] = ()
     """The coarse-to-fine schedule."""
-    eval_every: int = 0
+    eval_every: int = field(default=0, metadata=_range(0))
     """Also evaluate every n steps within a stage (anytime curves); 0: only at the end of
     each stage. Evaluation time is not counted in the recorded training time."""
 
 
-# Set from the measurements in docs/accuracy_vs_time.md and docs/fit.md (presets):
-# quick is 16^3 then 60 steps at 32^3 (48 px images, 32^3 carving).
-# default ends with a long 48^3 stage: upsampling a converged 32^3 fit first costs
-# mask agreement (bunny_lights8: held-out mask IoU 0.798 -> 0.766 before any step), so
-# a short finer stage (150 steps) ended below the 32^3 fit, and only ~300+ steps at
-# 48^3 win it back and go past it. Since the twelfth session it goes from 16^3 straight
-# to 48^3 (600 steps there instead of 200 at 32^3 and 400 at 48^3): Chamfer distance the
-# same or lower on 9 of the 10 bundled scenes, the bunny 0.767 / 0.0153 / 0.501 ->
-# 0.771 / 0.0145 / 0.509 (better on each of three seeds), ten-scene IoU 0.7134 ->
-# 0.7138, for about 25 % more time (docs/results.md). best is default with twice the
-# rays per step. Both carve at 32^3 (48^3 until the ninth session): the looser hull the
-# fit starts from and stays in let the one-light bunny stay solid (docs/results.md).
+# quick: a short 32^3 finish on 48 px images; default: a long 48^3 stage straight after
+# 16^3 (a short finer stage ends below where it started: upsampling first costs mask
+# agreement); best: default with twice the rays per step (docs/fit.md, presets).
 _DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(48, 1.0, 600, 0.2))
 PRESETS: dict[str, FitConfig] = {
-    "quick": FitConfig(data=DataConfig(min_image_size=48), carve=CarveConfig(resolution=32),
+    "quick": FitConfig(data=DataConfig(min_image_size=48),
                        stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),
-    "default": FitConfig(carve=CarveConfig(resolution=32), stages=_DEFAULT_STAGES),
-    "best": FitConfig(carve=CarveConfig(resolution=32), optim=OptimConfig(rays_per_batch=16384),
-                      stages=_DEFAULT_STAGES),
+    "default": FitConfig(stages=_DEFAULT_STAGES),
+    "best": FitConfig(optim=OptimConfig(rays_per_batch=16384), stages=_DEFAULT_STAGES),
 }
 
-#: What every preset changes when the dataset has several lights (applied before
-#: the ``--config`` file and the flags, so both still override it). With several lights
-#: the shadows pin the shape down, so finer targets give a finer shape and the surface-area
-#: step only biases it; with one light finer targets push the fit further along the
-#: one-light ambiguity (volumetric IoU fell on 5 of 8 one-light scenes at 96 px) and the
-#: step is what keeps it solid (docs/accuracy_vs_time.md, section 7). With the mesh cut
-#: as today (docs/results.md): bunny_lights8 0.869 / 0.0079 / 0.730 -> 0.892 / 0.0066 /
-#: 0.815, bunny_onecam 0.820 / 0.0107 / 0.607 -> 0.836 / 0.0117 / 0.689. Since the
-#: eleventh session such fits also march the grid as it is (``supersample = 1``): the
-#: same or better shapes in about 60 % of the time (bunny_lights8 0.899 / 0.0062 / 0.838,
-#: bunny_onecam 0.838 / 0.0110 / 0.676, the test's 8-light sphere 0.943 against 0.944),
-#: where the one-light bunny loses with it (0.767 -> 0.743; accuracy_vs_time.md, section 1).
-#: ``quick`` joined in the twelfth session: its 48 px images become 96 px, and it is better
-#: on all three numbers and no slower (bunny_lights8 0.789 / 0.0137 / 0.479 in 20 s ->
-#: 0.851 / 0.0092 / 0.670 in 18 s, bunny_onecam 0.651 / 0.0324 / 0.355 -> 0.769 / 0.0170 /
-#: 0.494; docs/fit.md, presets).
+#: What every preset changes when the dataset has several lights (before the ``--config``
+#: file and the flags, which still override it). Several lights pin the shape down, so
+#: finer images give a finer shape, the surface-area step only biases it, and the grid
+#: can be marched as it is; with one light the step is what keeps the shape solid.
 SEVERAL_LIGHTS = {"data": {"min_image_size": 96}, "reg": {"area_step": 0.0},
                   "model": {"supersample": 1}}
 
 
-def shadow_config(cfg: FitConfig, samples_per_voxel: float = 2.0):
+def shadow_config(cfg: FitConfig, samples_per_voxel: float):
     """The forward model's settings for the marched grid of a fit.
 
     ``samples_per_voxel`` is per voxel of the fit's grid; the marched grid is
@@ -279,28 +231,66 @@ def difference(cfg: FitConfig, base: FitConfig) -> dict:
     return {k: v for k, v in a.items() if b.get(k) != v}
 
 
-def _from_dict(cls, data: dict, where: str):
-    """Build a dataclass from a dict, rejecting unknown keys with a one-line error."""
+def _check_value(name: str, value, kind, meta) -> object:
+    """``value`` converted to ``kind`` (int -> float allowed), or a ValueError naming it."""
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if kind in (int, float, str, bool) and (type(value) is not kind):
+        raise ValueError(f"{name} must be {kind.__name__}, not {type(value).__name__} "
+                         f"{value!r}")
+    if meta.get("choices") is not None and value not in meta["choices"]:
+        raise ValueError(f"{name} must be one of {list(meta['choices'])}, not {value!r}")
+    if meta.get("lo") is not None and value < meta["lo"]:
+        raise ValueError(f"{name} must be >= {meta['lo']}, not {value!r}")
+    if meta.get("hi") is not None and value > meta["hi"]:
+        raise ValueError(f"{name} must be <= {meta['hi']}, not {value!r}")
+    return value
+
+
+def _from_dict(cls, data, where: str):
+    """Build a dataclass from a dict: unknown keys, wrong types and values out of range
+    are one-line errors naming the key."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{where} must be a table, not {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
     names = {f.name: f for f in dataclasses.fields(cls)}
     unknown = set(data) - set(names)
     if unknown:
-        raise ShadowcarveError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(names)}")
+        raise ValueError(f"unknown key(s) {sorted(unknown)} in {where}; known: {sorted(names)}")
     values = {}
     for key, value in data.items():
-        sub = {"data": DataConfig, "carve": CarveConfig, "optim": OptimConfig,
-               "reg": RegConfig, "model": ModelConfig, "mesh": MeshConfig,
-               "evidence": EvidenceConfig}.get(key) if cls is FitConfig else None
-        if sub is not None:
-            values[key] = _from_dict(sub, value, f"{where} [{key}]")
-        elif cls is FitConfig and key == "stages":
-            values[key] = tuple(_from_dict(Stage, s, f"{where} [[stages]]") for s in value)
+        kind, name = hints[key], f"{where}.{key}" if where else key
+        if dataclasses.is_dataclass(kind):
+            values[key] = _from_dict(kind, value, name)
+        elif key == "stages":
+            if not isinstance(value, (list, tuple)):
+                raise ValueError(f"{name} must be a list of tables")
+            values[key] = tuple(_from_dict(Stage, s, f"{name}[{i}]") for i, s in enumerate(value))
+        elif key == "bounds":
+            values[key] = _check_bounds(name, value)
         else:
-            values[key] = value
+            values[key] = _check_value(name, value, kind, names[key].metadata)
+    missing = [f.name for f in dataclasses.fields(cls) if f.name not in values
+               and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise ValueError(f"{where} needs {missing}")
     return cls(**values)
 
 
+def _check_bounds(name: str, value):
+    if value is None:
+        return None
+    ok = (isinstance(value, (list, tuple)) and len(value) == 2 and
+          all(isinstance(c, (list, tuple)) and len(c) == 3 and
+              all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in c)
+              for c in value))
+    if not ok or any(a >= b for a, b in zip(*value)):
+        raise ValueError(f"{name} must be [[xmin, ymin, zmin], [xmax, ymax, zmax]] with min < max")
+    return [list(map(float, c)) for c in value]
+
+
 def merge(base: FitConfig, overrides: dict, where: str) -> FitConfig:
-    """``base`` with the (nested) keys of ``overrides`` replaced."""
+    """``base`` with the (nested) keys of ``overrides`` replaced; checked."""
     merged = to_dict(base)
     for key, value in overrides.items():
         if isinstance(value, dict) and isinstance(merged.get(key), dict):
@@ -308,34 +298,12 @@ def merge(base: FitConfig, overrides: dict, where: str) -> FitConfig:
         else:
             merged[key] = value
     try:
-        return validate(_from_dict(FitConfig, merged, where))
+        cfg = _from_dict(FitConfig, merged, "")
+        if cfg.method == "fit" and not cfg.stages:
+            raise ValueError("a fit needs at least one stage")
+        return cfg
     except (TypeError, ValueError) as exc:
         raise ShadowcarveError(f"{where}: {exc}") from None
-
-
-def validate(cfg: FitConfig) -> FitConfig:
-    if cfg.method not in ("fit", "carve"):
-        raise ValueError(f"method must be 'fit' or 'carve', not {cfg.method!r}")
-    if cfg.shadow_test not in ("transmittance", "depth"):
-        raise ValueError(f"shadow_test must be 'transmittance' or 'depth', not {cfg.shadow_test!r}")
-    if cfg.bounds_from not in ("auto", "dataset", "carve"):
-        raise ValueError(f"bounds_from must be auto, dataset or carve, not {cfg.bounds_from!r}")
-    if cfg.method == "fit" and not cfg.stages:
-        raise ValueError("a fit needs at least one stage")
-    if cfg.mesh.surface_optical_depth <= 0:
-        raise ValueError("mesh.surface_optical_depth must be > 0")
-    if not isinstance(cfg.model.supersample, int) or cfg.model.supersample < 1:
-        raise ValueError("model.supersample must be an integer >= 1")
-    if cfg.mesh.source not in ("marched", "nodes"):
-        raise ValueError(f"mesh.source must be 'marched' or 'nodes', not {cfg.mesh.source!r}")
-    if cfg.mesh.rule not in ("fixed", "silhouette"):
-        raise ValueError(f"mesh.rule must be 'fixed' or 'silhouette', not {cfg.mesh.rule!r}")
-    if not cfg.mesh.fractions or min(cfg.mesh.fractions) <= 0:
-        raise ValueError("mesh.fractions must be positive numbers")
-    for s in cfg.stages:
-        if s.resolution < 1 or s.iterations < 0 or s.sigma_px < 0 or s.lr <= 0:
-            raise ValueError(f"invalid stage {s}")
-    return cfg
 
 
 def to_dict(cfg) -> dict:
@@ -362,8 +330,8 @@ def save_toml(cfg: FitConfig, path) -> None:
 
 def resolve(preset: str, config_file=None, flags: dict | None = None,
             lights: int = 1) -> FitConfig:
-    """The preset (with its ``SEVERAL_LIGHTS`` changes when the dataset has ``lights`` > 1),
-    then the TOML file, then the flags."""
+    """The preset (with :data:`SEVERAL_LIGHTS` when the dataset has ``lights`` > 1), then
+    the TOML file, then the flags."""
     if preset not in PRESETS:
         raise ShadowcarveError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
     cfg = PRESETS[preset]

@@ -1,16 +1,24 @@
-"""Predicting masks of whole frames, and the evaluation numbers of a grid."""
+"""Predicting masks of whole frames, and the evaluation numbers of a grid (:class:`Evaluator`)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import drjit as dr
 import numpy as np
+import trimesh
 
 from ..cameras import pixel_rays
 from ..data.dataset import Dataset
+from ..elements import Bounds
 from ..model.grid import DensityGrid
 from ..model.jit import point_array, vector_array
-from ..model.shadow import ShadowModel
-from .metrics import mask_metrics
+from ..model.shadow import ShadowConfig, ShadowModel
+from .config import FitConfig, Stage, shadow_config
+from .frames import FrameSet
+from .mesh import density_level, extract
+from .mesh_masks import mask_iou
+from .metrics import GroundTruth, geometry, mask_metrics
 
 #: Most camera rays predicted in one call (four 256 x 256 frames): frames lit by the
 #: same light share one call, so its light map and node visibility are made once.
@@ -71,3 +79,103 @@ def heldout_metrics(model: ShadowModel, grid: DensityGrid, ds: Dataset,
     preds = np.stack(predict_frames(model, grid, ds, frames))
     targets = np.stack([ds.mask(i) for i in frames])
     return mask_metrics(preds, targets)
+
+
+@dataclass
+class Metrics:
+    """The evaluation numbers of one grid (and its mesh), as in ``metrics.json``."""
+
+    mask_iou: float | None = None
+    """Held-out mask IoU of the density's predicted masks."""
+    pixel_error: float | None = None
+    """Held-out fraction of wrong pixels."""
+    mesh_mask_iou: float | None = None
+    """Held-out mask IoU of the mesh's exact (ray-traced) shadows."""
+    volumetric_iou: float | None = None
+    """Against the ground-truth mesh, when there is one."""
+    chamfer: float | None = None
+    """Symmetric Chamfer distance over the ground truth's bounding-box diagonal."""
+    fscore: float | None = None
+    """F-score at 1 % of the diagonal."""
+
+    def to_json(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if v is not None}
+
+
+def evaluation_samples(cfg: FitConfig) -> float:
+    """Samples per voxel the evaluation marches with: the last stage's (what the fit
+    ended on), or a stage's default for carving alone."""
+    return cfg.stages[-1].samples_per_voxel if cfg.stages else Stage.samples_per_voxel
+
+
+class Evaluator:
+    """Held-out mask metrics and, with a ground truth, geometry metrics of a grid.
+
+    Parameters
+    ----------
+    dataset, frames, bounds, cfg
+        What the fit ran on and with.
+    gt : trimesh.Trimesh, optional
+        The ground-truth mesh.
+    """
+
+    def __init__(self, dataset: Dataset, frames: FrameSet, bounds: Bounds, cfg: FitConfig,
+                 gt: trimesh.Trimesh | None = None):
+        self.dataset, self.frames, self.bounds, self.cfg = dataset, frames, bounds, cfg
+        self.heldout = [int(i) for i in np.flatnonzero(frames.heldout)]
+        self.gt = GroundTruth(gt) if gt is not None else None
+        spv = evaluation_samples(cfg)
+        fit_res = cfg.stages[-1].resolution if cfg.stages else cfg.carve.resolution
+        # The same shadow bias in world length for the carved hull's coarser grid.
+        carve_bias = cfg.model.shadow_bias_voxels * cfg.carve.resolution / fit_res
+        # Built once: each model caches its light maps' geometry.
+        self._models = {
+            True: ShadowModel(dataset.lights, dataset.receivers, bounds, shadow_config(cfg, spv)),
+            False: ShadowModel(dataset.lights, dataset.receivers, bounds,
+                               ShadowConfig(test=cfg.shadow_test, samples_per_voxel=spv,
+                                            shadow_bias_voxels=carve_bias))}
+        self._last_mesh: tuple | None = None
+
+    def model(self, fitted: bool = True) -> ShadowModel:
+        """The forward model for a fitted grid's marched view, or (``fitted=False``) for a
+        grid marched as it is (the carving baseline's)."""
+        return self._models[fitted]
+
+    def view(self, grid: DensityGrid) -> DensityGrid:
+        """What the forward model marches for a fitted grid (and what the mesh is cut from)."""
+        return grid.marched(self.cfg.model.supersample)
+
+    def numbers(self, grid: DensityGrid, mesh: trimesh.Trimesh | None,
+                fitted: bool = True) -> Metrics:
+        """Held-out mask metrics of the density and, for ``mesh`` (unless None), of the
+        mesh's exact shadow masks and the geometry metrics."""
+        view = self.view(grid) if fitted else grid
+        out = Metrics(**heldout_metrics(self.model(fitted), view, self.dataset, self.heldout))
+        if mesh is not None and self.heldout:
+            out.mesh_mask_iou = mask_iou([mesh], self.frames, self.heldout,
+                                         self.dataset.lights, self.dataset.receivers)[0]
+        if self.gt is not None and mesh is not None:
+            g = geometry(mesh, self.gt)
+            out.volumetric_iou, out.chamfer, out.fscore = g.iou, g.chamfer, g.fscore
+        return out
+
+    def __call__(self, grid: DensityGrid, full: bool = True) -> dict:
+        """Anytime evaluation during a fit; ``full`` adds the mesh and its geometry."""
+        return self.numbers(grid, self.mesh(grid) if full else None).to_json()
+
+    def level(self, grid: DensityGrid) -> float:
+        """The mesh's extinction level for a grid of this voxel size."""
+        return density_level(grid.voxel_size, self.cfg.mesh.surface_optical_depth)
+
+    def mesh(self, grid: DensityGrid) -> trimesh.Trimesh:
+        """The fit's mesh: the marched field's level set at ``level``, smoothed.
+
+        The last result is kept with the raw values it was cut from (the trainer
+        replaces ``grid.raw`` every step), so the final mesh is not cut twice.
+        """
+        if self._last_mesh is not None and self._last_mesh[0] is grid.raw:
+            return self._last_mesh[1]
+        mesh = extract(self.view(grid).sigma_numpy(), grid.bounds, self.level(grid),
+                       smooth_pairs=self.cfg.mesh.smooth_pairs)
+        self._last_mesh = (grid.raw, mesh)
+        return mesh

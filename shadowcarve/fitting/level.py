@@ -1,25 +1,18 @@
-"""The mesh's density level, chosen by a fixed rule that needs no ground truth.
+"""Silhouettes of level sets against the density's own: a study of the mesh's level.
 
 The fit matches shadow masks through the forward model, whose camera rays call
 a pixel "object" where the density's opacity ``1 - T`` passes 1/2. A grazing ray
 crosses many voxels of a surface's density ramp, so that outline can lie outside
 the level set ``sigma h = ln 2`` (measured with the grid marched as it is: the
-ln 2 mesh's silhouettes were 6-8 % smaller than the density's own). The
-``silhouette`` rule therefore cuts the mesh (from ``mesh.source``) at the
-candidate level whose ray-traced silhouettes agree best (IoU) with the opacity
-silhouettes of the field the forward model marches, seen from a fixed set of
-training cameras: the mesh shows what the fitted density shows. The candidates
-and the cameras are fixed in advance; nothing here looks at a ground truth.
-
-Since the fit no longer binarises its density (``reg.binary = 0``), the default is
-the ``fixed`` rule (``mesh.SURFACE_OPTICAL_DEPTH``): on the bundled scenes and the test
-sphere the silhouette rule picked levels whose volumetric IoU was 0.01-0.22 lower than
-a fixed level (docs/fit.md, step 5).
+ln 2 mesh's silhouettes were 6-8 % smaller than the density's own). These
+functions compare a level set's ray-traced silhouettes with the opacity silhouettes of
+the field the forward model marches, seen from a fixed set of training cameras
+(``scripts/mesh_levels.py`` uses them to study the level; the fit itself cuts at the
+fixed ``mesh.surface_optical_depth``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import drjit as dr
 import numpy as np
@@ -29,21 +22,11 @@ from ..model.grid import DensityGrid
 from ..model.jit import point_array, vector_array
 from ..model.shadow import ShadowModel
 from .frames import FrameSet
-from .mesh import HALF_ABSORBING, density_level, extract
+from .mesh import density_level, extract
 from .metrics import mesh_scene
 
 #: Training cameras the silhouettes are compared from (evenly spread).
 SILHOUETTE_CAMERAS = 12
-
-
-@dataclass(frozen=True)
-class LevelChoice:
-    """The chosen cut and the evidence for it."""
-
-    optical_depth: float
-    """Chosen surface optical depth (``sigma h`` at the surface)."""
-    agreement: dict
-    """Silhouette IoU per candidate optical depth (empty for the ``fixed`` rule)."""
 
 
 def camera_rays(frames: FrameSet, count: int = SILHOUETTE_CAMERAS):
@@ -92,19 +75,3 @@ def silhouette_agreement(model: ShadowModel, view: DensityGrid, surface: Density
         union = np.count_nonzero(hit | seen)
         out.append(np.count_nonzero(hit & seen) / union if union else 0.0)
     return out
-
-
-def choose_level(rule: str, fixed: float, fractions, model: ShadowModel, view: DensityGrid,
-                 surface: DensityGrid, voxel_size: float, frames: FrameSet) -> LevelChoice:
-    """The surface optical depth by ``rule``: ``fixed`` (``fixed``) or ``silhouette``
-    (the best of ``ln 2 * f`` for ``f`` in ``fractions``; ties go to the higher level).
-    ``view`` is the field ``model`` marches, ``surface`` the grid the mesh is cut from and
-    ``voxel_size`` the fit's grid's (see ``silhouette_agreement``)."""
-    if rule == "fixed":
-        return LevelChoice(fixed, {})
-    taus = [HALF_ABSORBING * f for f in fractions]
-    origins, directions = camera_rays(frames)
-    scores = silhouette_agreement(model, view, surface, voxel_size, origins, directions,
-                                  taus)
-    best = int(np.argmax(scores))
-    return LevelChoice(taus[best], {f"{t:.4g}": round(float(s), 4) for t, s in zip(taus, scores)})

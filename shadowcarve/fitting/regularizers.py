@@ -47,17 +47,6 @@ def total_variation(raw, res: int):
     return total / 3.0
 
 
-def binary(sigma, voxel_size: float):
-    """``mean(alpha (1 - alpha))`` of the voxels' opacities."""
-    alpha = 1.0 - dr.exp(-sigma * voxel_size)
-    return dr.mean(alpha * (1.0 - alpha))
-
-
-def sparsity(sigma, voxel_size: float):
-    """``mean(alpha)`` of the voxels' opacities."""
-    return dr.mean(1.0 - dr.exp(-sigma * voxel_size))
-
-
 def surface_area(sigma, res: int, voxel_size: float, eps: float = 1e-3):
     """``res * sum over axes of mean (sqrt(d^2 + eps^2) - eps)``, ``d`` the difference of
     neighbouring opacities: the surface area in box faces as ``eps`` goes to 0.

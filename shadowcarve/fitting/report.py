@@ -121,18 +121,16 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
     for label, key in rows:
         if key in fit or key in carve:
             lines.append(f"| {label} | {format_metric(fit.get(key, '—'))} | {format_metric(carve.get(key, '—'))} |")
-    level = metrics.get("level", {})
     lines += ["", f"Wall time: {metrics['time']['total_s']:.1f} s in total "
               f"(carving {metrics['time']['carve_s']:.1f} s; stages "
               + ", ".join(f"{t:.1f}" for t in metrics["time"]["stages_s"]) + " s). "
               f"Peak memory: {metrics['peak_memory_mb']:.0f} MB.", "",
               (f"Working image width: {metrics.get('image_width', '?')} px. "
                f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. "
-              f"Mesh density level: sigma = {metrics['density_level']:.3g} (one voxel's "
-              f"optical depth {metrics.get('surface_optical_depth', SURFACE_OPTICAL_DEPTH):.3g}, "
-              f"{level.get('rule', 'fixed')} rule, cut from the "
-              f"{level.get('source', 'nodes')} field, then "
-              f"{metrics.get('smooth_pairs', 0)} Taubin smoothing pairs)."), ""]
+               f"Mesh density level: sigma = {metrics['density_level']:.3g} (one voxel's "
+               f"optical depth {metrics.get('surface_optical_depth', SURFACE_OPTICAL_DEPTH):.3g}"
+               f", cut from the marched field, then {metrics.get('smooth_pairs', 0)} Taubin "
+               "smoothing pairs)."), ""]
     lines += evidence_lines(metrics)
     lines += [f"![{Path(img).stem}]({img})" for img in images]
     lines += ["", "## Configuration", "", "```toml", cfg_text.strip(), "```", ""]

@@ -12,8 +12,6 @@ from 50 to 20 pixels at one resolution).
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +21,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..elements import Bounds, Light, Receiver
+from ..files import atomically
 from ..model.grid import DensityGrid
 from ..model.jit import float_array, point_array, uint_array, vector_array
 from ..model.shadow import ShadowModel
@@ -143,7 +142,6 @@ class Trainer:
         jitter = float_array(rng.random(dr.width(ray_idx)))
         grid = self.grid
         dr.enable_grad(grid.raw)
-        sigma = grid.sigma()
         view = grid.marched(self.cfg.model.supersample)
         pred = model.predict(view, view.sigma(), light, origin, direction, jitter)
         mask_loss = dr.mean(dr.square(pred.shadow - target))
@@ -152,12 +150,6 @@ class Trainer:
         reg = self.cfg.reg
         if reg.tv > 0:
             loss = loss + reg.tv * regularizers.total_variation(grid.raw, grid.res)
-        if reg.binary > 0:
-            loss = loss + reg.binary * regularizers.binary(sigma, grid.voxel_size)
-        if reg.sparsity > 0:
-            loss = loss + reg.sparsity * regularizers.sparsity(sigma, grid.voxel_size)
-        if reg.area > 0:
-            loss = loss + reg.area * regularizers.surface_area(sigma, grid.res, grid.voxel_size)
         if self.objects is not None:
             seen = dr.gather(mi.Float, self.objects, tgt_idx)
             loss = loss + reg.silhouette * dr.mean(seen * dr.square(1.0 - pred.opacity))
@@ -235,14 +227,11 @@ class Trainer:
     def save(self, path: Path, stamp: str = "") -> None:
         """Write a checkpoint atomically (a reader never sees half of one). ``stamp``
         identifies the configuration and data it belongs to (see :meth:`load`)."""
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(suffix=".npz", dir=path.parent)
-        os.close(fd)
         adam = self.adam.state()
-        np.savez(tmp, raw=np.asarray(self.grid.raw), res=self.grid.res, m=adam["m"], v=adam["v"],
-                 t=adam["t"], stages_done=self.stages_done,
-                 history=json.dumps(self.history.__dict__), stamp=stamp)
-        os.replace(tmp, path)
+        atomically(path, lambda tmp: np.savez(
+            tmp, raw=np.asarray(self.grid.raw), res=self.grid.res, m=adam["m"], v=adam["v"],
+            t=adam["t"], stages_done=self.stages_done,
+            history=json.dumps(self.history.__dict__), stamp=stamp))
 
     def load(self, path: Path, stamp: str = "") -> None:
         """Continue from a checkpoint; refused when it was made under another ``stamp``."""

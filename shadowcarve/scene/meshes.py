@@ -9,8 +9,6 @@ before Mitsuba loads the scene, so no mesh is committed or downloaded.
 from __future__ import annotations
 
 import importlib.resources
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -18,6 +16,7 @@ import numpy as np
 import trimesh
 
 from ..errors import SceneError
+from ..files import atomically
 
 
 def _on_floor(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
@@ -168,15 +167,8 @@ GENERATORS: dict[str, Callable[[], trimesh.Trimesh]] = {
 
 def write_mesh_atomic(mesh: trimesh.Trimesh, path: Path) -> None:
     """Write a binary PLY through a temporary file so readers never see half a mesh."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        mesh.export(tmp, file_type=path.suffix.lstrip(".") or "ply")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    path = Path(path)
+    atomically(path, lambda tmp: mesh.export(tmp, file_type=path.suffix.lstrip(".") or "ply"))
 
 
 def ensure_meshes(scene_dir: Path, generate: dict[str, str]) -> list[Path]:
