@@ -134,8 +134,8 @@ def scene_lights(scene: str) -> int:
     from shadowcarve.backend import init
 
     init("cpu")
-    from shadowcarve.data.dataset import load_dataset
     from shadowcarve.data.cache import resolve_dataset
+    from shadowcarve.data.dataset import load_dataset
 
     return len(load_dataset(resolve_dataset(Path(f"scenes/{scene}.xml"))).lights)
 

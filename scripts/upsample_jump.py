@@ -30,8 +30,7 @@ def main() -> int:
 
     init("cpu")
     from shadowcarve.fitting.config import shadow_config
-    from shadowcarve.fitting.evaluate import evaluation_samples
-    from shadowcarve.fitting.evaluate import heldout_metrics
+    from shadowcarve.fitting.evaluate import evaluation_samples, heldout_metrics
     from shadowcarve.fitting.frames import load_frames
     from shadowcarve.fitting.runs import load_run
     from shadowcarve.model.shadow import ShadowModel

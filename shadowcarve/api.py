@@ -71,8 +71,8 @@ def load_dataset(source):
     """A :class:`~shadowcarve.data.dataset.Dataset`: a dataset folder read and checked,
     or a scene file's dataset (synthesised into ``data/NAME`` on first use)."""
     _ensure_backend()
-    from .data.dataset import load_dataset as load
     from .data.cache import resolve_dataset
+    from .data.dataset import load_dataset as load
 
     return load(resolve_dataset(Path(source)))
 

@@ -54,12 +54,12 @@ def cmd_fit(args: argparse.Namespace) -> int:
         TimeRemainingColumn,
     )
 
+    from .data.cache import resolve_dataset
     from .data.dataset import load_dataset
     from .fitting.config import PRESETS, difference, resolve
-    from .data.cache import resolve_dataset
     from .fitting.pipeline import run_fit
-    from .fitting.runs import run_config
     from .fitting.report import format_metric
+    from .fitting.runs import run_config
 
     flags: dict = {}
     if args.method:
@@ -118,9 +118,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
 def cmd_inspect(args: argparse.Namespace) -> int:
     """Summarise a dataset and draw its cameras, lights and bounds."""
-    from .data.dataset import load_dataset
     from .data.cache import resolve_dataset
-    from .inspect import render, summary
+    from .data.dataset import load_dataset
+    from .overview import render, summary
 
     ds = load_dataset(resolve_dataset(Path(args.input)))
     print(summary(ds))

@@ -17,6 +17,7 @@ from shadowcarve.fitting.pipeline import run_fit
 
 from .conftest import sphere_dataset
 
+
 def shrunk(preset):
     """A preset with every stage cut to 2 iterations and small images."""
     base = PRESETS[preset]

@@ -26,6 +26,7 @@ import numpy as np
 from ..cameras import pixel_rays, project
 from ..elements import Bounds, Light, Receiver
 from ..errors import DatasetError
+from ..model.rays import receiver_distance
 from . import images
 from .capture import CapturePoses
 from .dataset import Dataset, Frame, write_transforms
@@ -153,11 +154,8 @@ def floor_irradiance(intr, c2w: np.ndarray, floor: Receiver, light: Light) -> np
     """
     origins, directions = pixel_rays(intr, c2w)
     n = floor.normal
-    offset = float(np.dot(np.asarray(floor.center) - origins[0], n))
-    denom = directions @ n
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = offset / denom
-    hit = np.isfinite(t) & (t > 0)
+    t = receiver_distance(origins, directions, [floor], bounded=False)
+    hit = np.isfinite(t)
     points = origins + np.where(hit, t, 0.0)[:, None] * directions
     to_light, r = light.toward(points)
     cos = np.clip(to_light @ n, 0.0, None)

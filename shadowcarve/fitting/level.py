@@ -13,7 +13,6 @@ fixed ``mesh.surface_optical_depth``).
 
 from __future__ import annotations
 
-
 import drjit as dr
 import numpy as np
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..cameras import project
 from ..elements import Bounds, Receiver
+from ..model.rays import receiver_distance
 from .frames import FrameSet
 
 #: A point must be inside the image of this fraction of training cameras.
@@ -35,13 +36,8 @@ def look_at_point(cameras: np.ndarray, receivers: list[Receiver]) -> np.ndarray:
         if np.linalg.cond(a) < 1e6:
             return np.linalg.solve(a, b)
     o, d = origins[0], axes[0]
-    for rec in receivers:
-        denom = d @ rec.normal
-        if abs(denom) > 1e-6:
-            t = (np.asarray(rec.center) - o) @ rec.normal / denom
-            if t > 0:
-                return o + t * d
-    return o + 3.0 * d
+    t = float(receiver_distance(o, d, receivers, bounded=False)[0])
+    return o + (t if np.isfinite(t) else 3.0) * d
 
 
 def start_region(frames: FrameSet, receivers: list[Receiver], samples: int = 24) -> Bounds:

@@ -39,6 +39,7 @@ from .jit import (
     vector_array,
 )
 from .march import BLOCK
+from .rays import receiver_distance
 
 # Right and up vectors of the six cube faces, indexed by forward axis and sign.
 _FACES = [
@@ -150,22 +151,6 @@ class _ViewRays:
     """Distance to the first receiver along the ray (inf for none)."""
 
 
-def _receiver_distance(origins: np.ndarray, dirs: np.ndarray, receivers) -> np.ndarray:
-    """Nearest receiver hit distance of NumPy rays (inf for none)."""
-    best = np.full(len(origins), np.inf)
-    for rec in receivers:
-        n, u, v = rec.normal, np.asarray(rec.axis_u), np.asarray(rec.axis_v)
-        denom = dirs @ n
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = ((np.asarray(rec.center) - origins) @ n) / denom
-        t = np.where(np.isfinite(t), t, -1.0)
-        p = origins + t[:, None] * dirs - np.asarray(rec.center)
-        inside = (np.abs(p @ u / (u @ u)) <= 1) & (np.abs(p @ v / (v @ v)) <= 1)
-        hit = (np.abs(denom) > 1e-8) & (t > 0) & inside
-        best = np.where(hit & (t < best), t, best)
-    return best
-
-
 def view_rays(view: LightView, bounds: Bounds, receivers=()) -> _ViewRays:
     """World rays of every pixel of ``view`` (row-major, v then u), in unit-cube form."""
     u0, u1, v0, v1 = view.window
@@ -192,7 +177,7 @@ def view_rays(view: LightView, bounds: Bounds, receivers=()) -> _ViewRays:
     o_unit, d_unit = (origins - lo) / extent, dirs / extent
     return _ViewRays(origin=point_array(o_unit), direction=vector_array(d_unit),
                      t_in=float_array(t_in), t_out=float_array(t_out),
-                     t_receiver=float_array(_receiver_distance(origins, dirs, receivers)))
+                     t_receiver=float_array(receiver_distance(origins, dirs, receivers)))
 
 
 def stored_slices(view: LightView) -> int:

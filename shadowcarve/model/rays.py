@@ -61,6 +61,26 @@ def receiver_hit(origin, direction, receivers: list[Receiver]):
     return t_best, normal
 
 
+def receiver_distance(origins: np.ndarray, directions: np.ndarray, receivers,
+                      bounded: bool = True) -> np.ndarray:
+    """NumPy twin of :func:`receiver_hit`: nearest hit distance of rays (N, 3) with the
+    receivers, ``inf`` for none; ``bounded=False`` intersects their infinite planes."""
+    origins, directions = np.atleast_2d(origins), np.atleast_2d(directions)
+    best = np.full(len(origins), np.inf)
+    for rec in receivers:
+        n, u, v = rec.normal, np.asarray(rec.axis_u), np.asarray(rec.axis_v)
+        denom = directions @ n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((np.asarray(rec.center) - origins) @ n) / denom
+        t = np.where(np.isfinite(t) & (np.abs(denom) > 1e-8), t, -1.0)
+        hit = t > 0
+        if bounded:
+            p = origins + t[:, None] * directions - np.asarray(rec.center)
+            hit &= (np.abs(p @ u / (u @ u)) <= 1) & (np.abs(p @ v / (v @ v)) <= 1)
+        best = np.where(hit & (t < best), t, best)
+    return best
+
+
 def segments(origin, direction, bounds: Bounds, t_stop, step: float, jitter) -> Segments:
     """March segments for world rays: the part inside the box and before ``t_stop``.
 

@@ -37,10 +37,10 @@ import numpy as np
 
 from ..elements import Bounds, Light, Receiver
 from .grid import DensityGrid
+from .jit import point3, vector3
 from .lightmap import DeepShadowMap, stored_slices
 from .march import march
 from .rays import box_interval, receiver_hit, segments
-from .jit import point3, vector3
 
 SHADOW_TESTS = ("transmittance", "depth")
 
