@@ -78,7 +78,7 @@ def load_dataset(source):
 
 
 def fit(source, out=None, preset: str | None = None, config=None, overrides: dict | None = None,
-        resume: bool = False, on_stage=None, on_step=None) -> FitResult:
+        resume: bool = False, renders: bool = True, on_stage=None, on_step=None) -> FitResult:
     """Reconstruct a mesh and a density grid from a scene's or a dataset's shadow masks.
 
     Parameters
@@ -97,6 +97,8 @@ def fit(source, out=None, preset: str | None = None, config=None, overrides: dic
     resume
         Continue the interrupted run in ``out``; refused if ``preset``, ``config`` or
         ``overrides`` would change its configuration.
+    renders
+        Also draw the report's plots and mesh renders.
     on_stage, on_step
         Progress callbacks: ``on_stage(k, stage)``, ``on_step(k, i, record)``.
     """
@@ -114,7 +116,8 @@ def fit(source, out=None, preset: str | None = None, config=None, overrides: dic
         lights = len(load_dataset(source).lights)
         cfg = resolve(preset or "default", config, overrides, lights=lights)
     out = Path(out) if out is not None else _fresh_run_dir(Path(source))
-    metrics = run_fit(source, out, cfg, resume=resume, on_stage=on_stage, on_step=on_step)
+    metrics = run_fit(source, out, cfg, resume=resume, on_stage=on_stage, on_step=on_step,
+                      renders=renders)
     with np.load(out / "density.npz") as data:
         sigma = np.asarray(data["sigma"], np.float32)
         bounds = tuple(tuple(float(x) for x in row) for row in data["bounds"])

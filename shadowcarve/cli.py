@@ -100,7 +100,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
         try:
             metrics = run_fit(args.input, out, cfg, resume=args.resume, on_stage=on_stage,
-                              on_step=on_step)
+                              on_step=on_step, renders=not args.no_renders)
         except KeyboardInterrupt:
             bar.stop()
             print(f"shadowcarve: interrupted; {out} holds the last finished stage "
@@ -217,6 +217,8 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--shadow-test", choices=("depth", "transmittance"),
                      help="the forward model's shadow test (default transmittance)")
     fit.add_argument("--seed", type=int, help="random seed of batches and jitter")
+    fit.add_argument("--no-renders", action="store_true",
+                     help="skip the plots and mesh renders (report.md has the numbers only)")
     fit.set_defaults(func=cmd_fit)
 
     imp = sub.add_parser("import", help="turn posed photos (COLMAP, nerfstudio) into a dataset",

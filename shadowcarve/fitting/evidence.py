@@ -2,10 +2,11 @@
 
 The rule. The fitted solid (the mesh's level set, cavities filled) is split into
 connected parts. A part is removed when taking it out leaves the training frames'
-predicted masks as good as they were: the squared mask error over every training pixel
-at the working resolution rises by less than :attr:`EvidenceConfig.min_pixels` pixels'
-worth. A floater that casts no observed shadow, or whose shadow falls where the object's
-own shadow already is, needs no observation, so it goes; a real part, however small,
+predicted masks as good as they were: the squared mask error over the training pixels
+(of up to :data:`FRAMES_PER_LIGHT` frames per light, at the working resolution) rises by
+less than ``evidence.min_pixels_per_frame`` pixels' worth per frame. A floater that casts
+no observed shadow, or whose shadow falls where the object's own shadow already is, needs
+no observation, so it goes; a real part, however small,
 shadows floor that cameras see lit otherwise, or blocks a ray that an outline says is
 blocked, so it stays.
 
@@ -29,7 +30,10 @@ from .frames import FrameSet
 #: Raw value written where a part is removed (density ~1e-13 per voxel).
 EMPTY_RAW = -30.0
 #: Most parts tested one by one; the smaller rest are first tested together.
-MAX_TESTS = 24
+MAX_TESTS = 12
+#: Training frames per light the error is measured on (evenly spread): a part that
+#: matters changes its shadow and outline in most views, so a sample of them shows it.
+FRAMES_PER_LIGHT = 24
 
 
 @dataclass
@@ -62,14 +66,18 @@ def solid_parts(sigma: np.ndarray, level: float) -> tuple[np.ndarray, int]:
 
 
 class TrainingError:
-    """Squared mask error of a grid over all training pixels (working resolution)."""
+    """Squared mask error of a grid over the pixels of up to :data:`FRAMES_PER_LIGHT`
+    training frames per light (working resolution); ``frames`` is how many."""
 
     def __init__(self, model: ShadowModel, frames: FrameSet, supersample: int):
         self.model, self.supersample = model, supersample
         origins, directions = frames.rays()
-        self.batches = []
+        self.batches, self.frames = [], 0
         for light in np.unique(frames.frame_light[frames.train]):
             sel = np.flatnonzero(frames.train & (frames.frame_light == light))
+            if len(sel) > FRAMES_PER_LIGHT:
+                sel = sel[np.linspace(0, len(sel) - 1, FRAMES_PER_LIGHT).round().astype(int)]
+            self.frames += len(sel)
             pix = (frames.frame_camera[sel, None] * frames.n_pixels
                    + np.arange(frames.n_pixels)).ravel()
             self.batches.append((int(light), point_array(origins[pix]),

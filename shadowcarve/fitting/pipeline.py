@@ -160,7 +160,7 @@ def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConf
     unpruned mesh's geometry numbers, so every run shows what pruning changed."""
     grid = trainer.grid
     error = TrainingError(evaluator.model(), frames, cfg.model.supersample)
-    min_pixels = cfg.evidence.min_pixels_per_frame * int(frames.train.sum())
+    min_pixels = cfg.evidence.min_pixels_per_frame * error.frames
     pruned, report = prune_unsupported(grid, evaluator.level(grid), error, min_pixels)
     record = report.to_json()
     last = final_evaluation(trainer)
