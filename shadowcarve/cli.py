@@ -131,18 +131,31 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_import(args: argparse.Namespace) -> int:
-    """Posed photos (COLMAP or nerfstudio) -> a shadow dataset."""
+    """Posed photos (COLMAP or nerfstudio), or a DeepShadow scene -> a shadow dataset."""
     from .data.capture import read_colmap, read_nerfstudio
     from .data.importer import ImportConfig, import_capture
 
     src = Path(args.source)
-    if src.suffix == ".json" or (src / "transforms.json").is_file():
+    fmt = args.format
+    if fmt == "auto":
+        fmt = "deepshadow" if (src / "params.json").is_file() else \
+            "nerfstudio" if src.suffix == ".json" or (src / "transforms.json").is_file() else \
+            "colmap" if any((src / f"cameras.{ext}").is_file() for ext in ("bin", "txt")) else None
+        if fmt is None:
+            raise ShadowcarveError(f"{src}: not a DeepShadow scene (params.json), a nerfstudio "
+                                   "transforms.json nor a COLMAP model folder (cameras.bin / "
+                                   "cameras.txt); name one with --format")
+    if fmt == "deepshadow":
+        from .data.deepshadow import import_deepshadow
+
+        ds = import_deepshadow(src, args.out)
+        print(f"wrote {args.out}/transforms.json: 1 camera x {len(ds.lights)} lights, "
+              f"{'a floor' if ds.receivers else 'no floor (relief mode)'}")
+        return 0
+    if fmt == "nerfstudio":
         poses = read_nerfstudio(src)
-    elif any((src / f"cameras.{ext}").is_file() for ext in ("bin", "txt")):
-        poses = read_colmap(src, Path(args.images) if args.images else src.parent.parent / "images")
     else:
-        raise ShadowcarveError(f"{src}: neither a nerfstudio transforms.json nor a COLMAP "
-                               "model folder (cameras.bin / cameras.txt)")
+        poses = read_colmap(src, Path(args.images) if args.images else src.parent.parent / "images")
     threshold = args.threshold if args.threshold in ("otsu", "otsu-per-image") \
         else _gray_level(args.threshold)
     floor = args.floor[0] if len(args.floor) == 1 else tuple(float(x) for x in args.floor)
@@ -228,6 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("source", help="nerfstudio transforms.json (or its folder), or a COLMAP "
                      "sparse model folder (e.g. project/sparse/0)")
     imp.add_argument("--out", required=True, help="dataset folder to write")
+    imp.add_argument("--format", choices=("auto", "colmap", "nerfstudio", "deepshadow"),
+                     default="auto", help="what SOURCE is (default: recognised from its files)")
     imp.add_argument("--images", help="COLMAP: folder of the photos (default SOURCE/../../images)")
     imp.add_argument("--threshold", default="otsu",
                      help="otsu (one level from all photos, default), otsu-per-image, or a "

@@ -61,6 +61,11 @@ class Dataset:
     receivers: list[Receiver] = field(default_factory=list)
     gt_mesh_path: str | None = None
     """Relative path of the ground-truth mesh (PLY, world coordinates)."""
+    view_gt: dict | None = None
+    """Ground truth seen from one camera (``view_ground_truth`` in transforms.json):
+    ``camera_frame`` (the frame whose camera it is seen from), ``z_depth_path`` (EXR,
+    depth along the camera's axis), optional ``silhouette_path`` (PNG, nonzero = object)
+    and ``normal_path`` (PNG, kept as given)."""
 
     def mask(self, i: int) -> np.ndarray:
         """Frame ``i``'s shadow mask, bool, shape (h, w)."""
@@ -92,6 +97,8 @@ def to_json(ds: Dataset) -> dict:
         out["bounds"] = ds.bounds.to_json()
     if ds.gt_mesh_path is not None:
         out["gt_mesh_path"] = ds.gt_mesh_path
+    if ds.view_gt is not None:
+        out["view_ground_truth"] = ds.view_gt
     frames = []
     for f in ds.frames:
         obj = {"file_path": f.file_path, "shadow_mask_path": f.shadow_mask_path,
@@ -191,6 +198,20 @@ def _check_frame_files(root: Path, i: int, frame: Frame) -> None:
                            f"(values other than 0 and 255: {values[~np.isin(values, (0, 255))][:5].tolist()})")
 
 
+def _parse_view_gt(obj, n_frames: int, path: Path) -> dict | None:
+    if obj is None:
+        return None
+    if not isinstance(obj, dict) or not isinstance(obj.get("z_depth_path"), str):
+        raise DatasetError(f"{path}: view_ground_truth must be an object with a z_depth_path")
+    frame = obj.get("camera_frame", 0)
+    if not isinstance(frame, int) or isinstance(frame, bool) or not 0 <= frame < n_frames:
+        raise DatasetError(f"{path}: view_ground_truth.camera_frame {frame!r} is not a frame")
+    for key in ("silhouette_path", "normal_path"):
+        if key in obj and not isinstance(obj[key], str):
+            raise DatasetError(f"{path}: view_ground_truth.{key} must be a path")
+    return dict(obj)
+
+
 def load_dataset(root, check_files: bool = True) -> Dataset:
     """Read and validate ``root/transforms.json``.
 
@@ -231,11 +252,16 @@ def load_dataset(root, check_files: bool = True) -> Dataset:
         raise DatasetError(f"{path}: 'frames' is missing or empty")
     frames = [_parse_frame(i, f, intr, len(lights)) for i, f in enumerate(frames_json)]
     ds = Dataset(root=root, intrinsics=intr, lights=lights, frames=frames, bounds=bounds,
-                 receivers=receivers, gt_mesh_path=obj.get("gt_mesh_path"))
+                 receivers=receivers, gt_mesh_path=obj.get("gt_mesh_path"),
+                 view_gt=_parse_view_gt(obj.get("view_ground_truth"), len(frames), path))
     if check_files:
         for i, frame in enumerate(frames):
             _check_frame_files(root, i, frame)
         if ds.gt_mesh_path is not None and not (root / ds.gt_mesh_path).is_file():
             raise DatasetError(f"{path}: gt_mesh_path {ds.gt_mesh_path} does not exist")
+        for key in ("z_depth_path", "silhouette_path", "normal_path"):
+            rel = (ds.view_gt or {}).get(key)
+            if rel is not None and not (root / rel).is_file():
+                raise DatasetError(f"{path}: view_ground_truth.{key} {rel} does not exist")
     return ds
 

@@ -71,5 +71,10 @@ def _figures(state, view, out: Path) -> list[str]:
     if fitted:
         undetermined(state.hull, view.sigma_numpy() >= ev.level(state.grid),
                      out / "undetermined.png")
-    return [n for n in ("loss.png", "masks.png", "meshes.png", "undetermined.png")
+    if ds.view_gt is not None:
+        from .view_metrics import view_metrics
+
+        view_metrics(ds, {"fit": state.mesh, "carving": state.carve_mesh, "flat floor": None},
+                     out / "view.png")
+    return [n for n in ("loss.png", "masks.png", "meshes.png", "undetermined.png", "view.png")
             if (out / n).is_file()]

@@ -196,6 +196,11 @@ def evaluate(state: FitState) -> dict:
     out["surface_optical_depth"] = cfg.mesh.surface_optical_depth
     if state.prune:
         out["prune"] = state.prune
+    if state.dataset.view_gt is not None:
+        from .view_metrics import view_metrics
+
+        out["view"] = view_metrics(state.dataset, {"fit": state.mesh, "carve": state.carve_mesh,
+                                                   "flat floor": None})
     out["undetermined"] = undetermined(state.hull,
                                        ev.view(state.grid).sigma_numpy() >= out["density_level"])
     return out

@@ -89,6 +89,19 @@ def format_metric(x) -> str:
     return f"{x:.3g}" if isinstance(x, float) else str(x)
 
 
+def view_lines(metrics: dict) -> list[str]:
+    """The ground-truth camera's depth and normal errors (DeepShadow's metrics)."""
+    view = metrics.get("view")
+    if not view:
+        return []
+    lines = ["Seen from the ground-truth camera, inside the silhouette "
+             "(docs/peers.md):", "", "| | depth error / range | normal error (deg) |",
+             "|---|---|---|"]
+    lines += [f"| {name} | {v['depth_error']:.3f} | {v['normal_error_deg']:.1f} |"
+              for name, v in view.items()]
+    return lines + [""]
+
+
 def evidence_lines(metrics: dict) -> list[str]:
     """What the masks did not decide: pruned parts and the open part of the hull."""
     lines = []
@@ -131,7 +144,7 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
                f"optical depth {metrics.get('surface_optical_depth', SURFACE_OPTICAL_DEPTH):.3g}"
                f", cut from the marched field, then {metrics.get('smooth_pairs', 0)} Taubin "
                "smoothing pairs)."), ""]
-    lines += evidence_lines(metrics)
+    lines += view_lines(metrics) + evidence_lines(metrics)
     lines += [f"![{Path(img).stem}]({img})" for img in images]
     lines += ["", "## Configuration", "", "```toml", cfg_text.strip(), "```", ""]
     path.write_text("\n".join(lines))

@@ -1,0 +1,73 @@
+"""DeepShadow's published data: the importer's conventions, checked by ray tracing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shadowcarve.cameras import pixel_rays
+from shadowcarve.cli import main
+from shadowcarve.data.dataset import load_dataset
+from shadowcarve.data.deepshadow import heightfield_mesh, import_deepshadow
+from shadowcarve.fitting.mesh_masks import occluder_scene, shadow_masks
+from shadowcarve.fitting.view_metrics import mesh_z_depth, normals_from_depth, view_errors, view_truth
+
+from .conftest import REPO
+
+DATA = REPO.parent / "shared" / "data" / "deepshadow"
+needs_data = pytest.mark.skipif(not (DATA / "cactus").is_dir(), reason="no DeepShadow data")
+
+
+@needs_data
+def test_cactus_masks_are_the_depth_maps_own_shadows(tmp_path):
+    """The truth's depth map as a surface, ray traced under the lights as given, casts the
+    given masks: the camera, pixel-centre, light and mask conventions are right."""
+    ds = import_deepshadow(DATA / "cactus", tmp_path / "ds")
+    assert len(ds.lights) == 20 and len(ds.receivers) == 1
+    z, _ = view_truth(ds)
+    frame = ds.frames[0]
+    surface = heightfield_mesh(z, frame.intrinsics, frame.c2w[:3, 3])
+    scene = occluder_scene(surface, [])
+    # Rays a quarter pixel off the centres: through a vertex they can slip between triangles.
+    intr = frame.intrinsics
+    shifted = type(intr)(w=intr.w, h=intr.h, fl_x=intr.fl_x, fl_y=intr.fl_y,
+                         cx=intr.cx - 0.25, cy=intr.cy - 0.25)
+    origins, directions = pixel_rays(shifted, frame.c2w)
+    agree = [np.mean(shadow_masks(scene, ds.lights[f.light_index], origins, directions)
+                     .reshape(intr.h, intr.w) == ds.mask(i)) for i, f in enumerate(ds.frames)]
+    assert np.mean(agree) >= 0.95 and min(agree) >= 0.9
+
+
+@needs_data
+def test_import_command_and_view_metrics(tmp_path, capsys):
+    assert main(["import", "--format", "deepshadow", str(DATA / "sine_surface"),
+                 "--out", str(tmp_path / "sine")]) == 0
+    ds = load_dataset(tmp_path / "sine")
+    assert ds.receivers == [] and ds.view_gt["camera_frame"] == 0  # relief mode: no floor
+    z, sil = view_truth(ds)
+    errors = view_errors(z, z, sil, ds.frames[0].intrinsics)
+    assert errors["depth_error"] == 0.0 and errors["normal_error_deg"] < 1e-4
+    # The truth's own surface, seen by the view metrics' ray caster, is the truth (but
+    # for the few pixel-centre rays that slip between triangles at a vertex).
+    surface = heightfield_mesh(z, ds.frames[0].intrinsics, ds.frames[0].c2w[:3, 3])
+    again = mesh_z_depth(surface, ds, 0)
+    inner = np.s_[2:-2, 2:-2]
+    assert np.mean(np.abs(again - z)[inner] < 1e-3 * (z.max() - z.min())) > 0.99
+    assert main(["import", "--format", "deepshadow", str(tmp_path), "--out",
+                 str(tmp_path / "x")]) == 2
+    assert "params.json" in capsys.readouterr().err
+
+
+def test_normals_of_a_tilted_plane():
+    from shadowcarve.cameras import Intrinsics
+
+    intr = Intrinsics(w=32, h=32, fl_x=40.0, fl_y=40.0, cx=16.0, cy=16.0)
+    u, v = np.meshgrid(np.arange(32) + 0.5, np.arange(32) + 0.5)
+    # The plane z_world = -5 + 0.5 x_world seen from the origin looking down -Z: depth
+    # z = 5 - 0.5 x, x = (u - cx) / f z, so z = 5 / (1 + 0.5 (u - cx) / f).
+    z = 5.0 / (1.0 + 0.5 * (u - 16.0) / 40.0)
+    n = normals_from_depth(z, intr)
+    expected = np.array([-0.5, 0.0, 1.0]) / np.linalg.norm([-0.5, 0.0, 1.0])
+    assert np.allclose(n[5:-5, 5:-5], expected, atol=1e-6)
