@@ -49,12 +49,16 @@ def test_import_command_and_view_metrics(tmp_path, capsys):
     z, sil = view_truth(ds)
     errors = view_errors(z, z, sil, ds.frames[0].intrinsics)
     assert errors["depth_error"] == 0.0 and errors["normal_error_deg"] < 1e-4
-    # The truth's own surface, seen by the view metrics' ray caster, is the truth (but
-    # for the few pixel-centre rays that slip between triangles at a vertex).
-    surface = heightfield_mesh(z, ds.frames[0].intrinsics, ds.frames[0].c2w[:3, 3])
+    # The truth's own surface, seen by the view metrics' ray caster, is the truth. Its
+    # vertices sit a quarter pixel off the pixel centres (a ray exactly through a vertex
+    # can slip between triangles), so depths agree to the slope over a quarter pixel.
+    intr = ds.frames[0].intrinsics
+    shifted = type(intr)(w=intr.w, h=intr.h, fl_x=intr.fl_x, fl_y=intr.fl_y,
+                         cx=intr.cx + 0.25, cy=intr.cy + 0.25)
+    surface = heightfield_mesh(z, shifted, ds.frames[0].c2w[:3, 3])
     again = mesh_z_depth(surface, ds, 0)
     inner = np.s_[2:-2, 2:-2]
-    assert np.mean(np.abs(again - z)[inner] < 1e-3 * (z.max() - z.min())) > 0.99
+    assert np.percentile(np.abs(again - z)[inner], 99) < 0.02 * (z.max() - z.min())
     assert main(["import", "--format", "deepshadow", str(tmp_path), "--out",
                  str(tmp_path / "x")]) == 2
     assert "params.json" in capsys.readouterr().err
