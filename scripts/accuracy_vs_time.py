@@ -21,11 +21,15 @@ ground-truth evaluation at every stage end, meshes, renders and the report).
 from __future__ import annotations
 
 import argparse
+import os
 import csv
 import json
 import subprocess
 import sys
 from pathlib import Path
+
+#: Scene and data paths are the repository's, whatever the working directory.
+ROOT = Path(__file__).resolve().parent.parent
 
 import tomli_w
 
@@ -64,7 +68,7 @@ def stage_counts(base: list[tuple]) -> list[list[tuple]]:
     """Schedules of 1, 2, 3 and 4 stages that end like ``base``.
 
     One to three stages keep ``base``'s total steps and first stage; the third stage is
-    the eleventh session's middle one (32³, 200 steps). Four stages are the three with
+    the older three-stage schedule's middle one (32³, 200 steps). Four stages are the three with
     an 8³ stage of 100 steps before them. The one equal to ``base`` is the base row.
     """
     first, last = base[0], base[-1]
@@ -307,10 +311,14 @@ def main() -> int:
                              "knob)")
     parser.add_argument("--presets", nargs="+", default=["quick", "default", "best"])
     parser.add_argument("--eval-every", type=int, default=25)
-    parser.add_argument("--out", default="runs/accuracy_vs_time", help="folder of the runs")
+    parser.add_argument("--out", default=str(ROOT / "runs" / "accuracy_vs_time"),
+                        help="folder of the runs")
     parser.add_argument("--docs", default=None,
                         help="where the CSV and PNG go (default docs/, with --quick OUT)")
     args = parser.parse_args()
+    if getattr(args, "out", None):
+        args.out = str(Path(args.out).resolve())
+    os.chdir(ROOT)
     args.scenes = args.scenes or (["bunny"] if args.quick or args.anytime
                                   else ["bunny", "bunny_lights8", "cuboid", "eccv"])
     docs = Path(args.docs or (args.out if args.quick else "docs"))

@@ -22,10 +22,14 @@ Every fit is its own ``shadowcarve fit`` process; results go to
 from __future__ import annotations
 
 import argparse
+import os
 import json
 import subprocess
 import sys
 from pathlib import Path
+
+#: Scene and data paths are the repository's, whatever the working directory.
+ROOT = Path(__file__).resolve().parent.parent
 
 import numpy as np
 
@@ -156,9 +160,12 @@ def table(rows: dict) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", default="default")
-    parser.add_argument("--out", default="runs/real_capture")
+    parser.add_argument("--out", default=str(ROOT / "runs" / "real_capture"))
     parser.add_argument("--part", choices=("photos", "light", "both"), default="both")
     args = parser.parse_args()
+    if getattr(args, "out", None):
+        args.out = str(Path(args.out).resolve())
+    os.chdir(ROOT)
     out = Path(args.out)
     summary = {}
     if args.part in ("photos", "both"):

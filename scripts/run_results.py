@@ -14,11 +14,15 @@ printed as Markdown and the raw metrics are written to
 from __future__ import annotations
 
 import argparse
+import os
 import json
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+#: Scene and data paths are the repository's, whatever the working directory.
+ROOT = Path(__file__).resolve().parent.parent
 
 SCENES = ["bunny", "bunny_lights8", "cuboid", "chair", "vase", "eccv", "bunny_onecam",
           "bunny_sun", "bunny_photo", "torus"]
@@ -31,8 +35,17 @@ def main() -> int:
     parser.add_argument("--out", default=None, help="folder of the runs (default runs/results-PRESET)")
     parser.add_argument("--config", default=None, help="a TOML file passed to every fit (--config)")
     args = parser.parse_args()
+    if getattr(args, "out", None):
+        args.out = str(Path(args.out).resolve())
+    if getattr(args, "config", None):
+        args.config = str(Path(args.config).resolve())
+    os.chdir(ROOT)
     out = Path(args.out or f"runs/results-{args.preset}")
     summary = {}
+    missing = [n for n in args.scenes if not (ROOT / "scenes" / f"{n}.xml").is_file()]
+    if missing:
+        print(f"run_results.py: no scene scenes/{missing[0]}.xml", file=sys.stderr)
+        return 2
     for name in args.scenes:
         run = out / name
         start = time.perf_counter()

@@ -174,7 +174,7 @@ CONFIG_KEYS = {"": ["method", "shadow_test", "seed", "bounds", "bounds_from", "e
                "data": ["image_size", "min_image_size", "max_thin_fraction", "holdout_every",
                         "views"],
                "carve": ["resolution", "iterations", "start_margin"],
-               "optim": ["rays_per_batch", "lr_decay", "beta1", "beta2", "init_opacity"],
+               "optim": ["rays_per_batch", "lr_decay", "beta1", "beta2", "init_opacity", "start"],
                "reg": ["tv", "area_step", "hull", "silhouette"],
                "model": ["supersample", "shadow_bias_voxels"],
                "mesh": ["surface_optical_depth", "smooth_pairs"],

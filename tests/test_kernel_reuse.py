@@ -4,7 +4,7 @@ Dr.Jit compiles a kernel per distinct source. A Python number that reaches a ker
 literal in its source, and a NumPy buffer's alignment decides between aligned and
 unaligned loads; either makes a new light, a new box or a new batch a new kernel
 (shadowcarve.model.jit). Before these were taken out, an 8-light fit compiled 495 kernels
-and a 32-light one 1102 on a cold cache (docs/performance.md, thirteenth session).
+and a 32-light one 1102 on a cold cache (docs/performance.md).
 """
 
 import drjit as dr

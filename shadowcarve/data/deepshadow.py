@@ -11,7 +11,10 @@ pixel centres at ``i + 0.5`` the principal point is ``w / 2 + 0.5``.
 The floor is the plane z = cam_z - (the depth map's far value) when enough of the image
 sees that far value (an object on a floor); otherwise the relief fills the frame and
 there is no receiver (relief mode, docs/peers.md). Bounds are the view frustum between
-the floor (or the deepest point) and the nearest depth, with a margin.
+the floor (or the deepest point) and the nearest depth, with a margin; in relief mode
+they also reach beyond the view as far as a relief of the seen height can stand and
+still shadow the view (:func:`shadow_reach`): the unseen surface there casts shadows
+into the frame, so the box's sides are not assumed empty.
 """
 
 from __future__ import annotations
@@ -76,6 +79,15 @@ def floor_depth(z: np.ndarray) -> float | None:
     return far if share >= FLOOR_SHARE else None
 
 
+def shadow_reach(lights: np.ndarray, z_low: float, height: float, foot: np.ndarray) -> np.ndarray:
+    """How far beyond the view (x, y) a relief of ``height`` above ``z_low`` can stand and
+    still cast a shadow into it: the relief's height times the lowest light's run over
+    rise, at most the view's own half extent ``foot`` again."""
+    rise = np.maximum(lights[:, 2] - z_low, 1e-6)
+    run = np.abs(lights[:, :2]) / rise[:, None]
+    return np.minimum(height * run.max(axis=0), foot)
+
+
 def import_deepshadow(src, out) -> Dataset:
     """Convert the DeepShadow scene folder ``src`` into a dataset in ``out``.
 
@@ -133,6 +145,9 @@ def import_deepshadow(src, out) -> Dataset:
                               (0, extent, 0))]
         bottom = cam[2] - far
     foot = (deep + margin) * half
+    if far is None:  # relief mode: the box reaches as far as shadows cast into the view come from
+        foot = foot + shadow_reach(np.array([p for _, p in lights]), cam[2] - deep,
+                                   deep - near, foot)
     bounds = Bounds((cam[0] - foot[0], cam[1] - foot[1], bottom),
                     (cam[0] + foot[0], cam[1] + foot[1], cam[2] - near + margin))
     ds = Dataset(root=out, intrinsics=intr,

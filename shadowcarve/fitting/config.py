@@ -88,7 +88,15 @@ class OptimConfig:
     beta2: float = field(default=0.99, metadata=_range(0.0, 0.999999))
     """Adam's second-moment decay."""
     init_opacity: float = field(default=0.9, metadata=_range(0.0, 0.999))
-    """Opacity per voxel of the initial density inside the carved hull (0 starts empty)."""
+    """Opacity per voxel of the initial density inside the carved hull, when the fit
+    starts from it (``start``)."""
+    start: str = field(default="auto", metadata=_range(choices=("auto", "hull", "empty")))
+    """``hull``: start opaque inside the carved hull and let the masks remove what they
+    contradict; ``empty``: start from empty space and let the masks add what they need;
+    ``auto``: ``hull`` when carving could bound the object from every side (at least
+    ``carve.MIN_CAMERAS_FOR_SHADOW_VOLUME`` training cameras), else ``empty`` (with few
+    cameras the hull is most of the box, and starting it opaque leaves a slab where the
+    masks are silent)."""
 
 
 @dataclass(frozen=True)

@@ -17,16 +17,14 @@ from skimage.measure import marching_cubes
 from ..elements import Bounds
 
 #: Optical depth of one voxel at the surface where the mesh is cut by default (one
-#: voxel length absorbs 7 % of the light). Set from the level sweeps in docs/fit.md
-#: (step 5): the best mean volumetric IoU over nine bundled scenes and the test sphere,
-#: of the candidates 0.05, 0.07, 0.1 and 0.15 (0.1 until the tenth session, when the
-#: mesh was still cut from the fit's nodes rather than the marched field).
+#: voxel length absorbs 7 % of the light): the best mean volumetric IoU of the candidates
+#: 0.05, 0.07, 0.1 and 0.15 over the bundled scenes (docs/fit.md, step 7).
 SURFACE_OPTICAL_DEPTH = 0.07
 
 #: Taubin's filter (1995): a shrinking Laplacian step of ``LAMBDA`` and an inflating one of
 #: ``MU`` per pair, so that smoothing leaves the volume about where it was. Its pass-band,
 #: 1/LAMBDA - 1/MU = 0.11, is just above the 0.01-0.1 the paper suggests; these values
-#: were not tuned (only the number of pairs was, docs/fit.md step 5).
+#: were not tuned (only the number of pairs was, docs/fit.md step 7).
 TAUBIN_LAMBDA, TAUBIN_MU = 0.5, 0.53
 
 #: One voxel length absorbs half the light: the ``silhouette`` rule's reference level.

@@ -103,9 +103,19 @@ class Trainer:
         dilated = ndimage.binary_dilation(self.hull, iterations=1)
         return (_resample(dilated, res) > 0.01).astype(np.float32)
 
+    def starts_from_hull(self) -> bool:
+        """Whether the fit starts opaque inside the hull (``optim.start``)."""
+        from .carve import MIN_CAMERAS_FOR_SHADOW_VOLUME
+
+        start = self.cfg.optim.start
+        if start == "auto":
+            cameras = len(np.unique(self.frames.frame_camera[self.frames.train]))
+            start = "hull" if cameras >= MIN_CAMERAS_FOR_SHADOW_VOLUME else "empty"
+        return start == "hull"
+
     def initial_grid(self, stage: Stage) -> DensityGrid:
         grid = DensityGrid(self.bounds, stage.resolution)
-        opacity = self.cfg.optim.init_opacity
+        opacity = self.cfg.optim.init_opacity if self.starts_from_hull() else 0.0
         if self.hull is not None and opacity > 0:
             inside = self.allowed(stage.resolution) if self.cfg.reg.hull else \
                 (_resample(self.hull, stage.resolution) > 0.5)
