@@ -107,10 +107,9 @@ def full_sweep() -> list[tuple[str, str, dict]]:
 def small_sweep(lights: int = 1) -> list[tuple[str, str, dict]]:
     """The sweep for the other scenes: the knobs that mattered on the bunny.
 
-    With several lights the default already fits 96 px images without the area step,
-    marched as they are (``fitting.config.SEVERAL_LIGHTS``), so those three rows would repeat
-    the base: they become the one-light values instead (64 px, ``area_step = 0.1``,
-    ``supersample = 2``).
+    With several lights the preset already has ``fitting.config.SEVERAL_LIGHTS``'s values,
+    so those rows would repeat the base: they become the one-light values instead (the
+    difference between the preset and its several-light resolution).
     """
     keep = {("base", "default"), ("resolution", "16"), ("resolution", "64"),
             ("iterations", "x0.5"), ("iterations", "x2"), ("image_size", "32"),
@@ -119,10 +118,15 @@ def small_sweep(lights: int = 1) -> list[tuple[str, str, dict]]:
             ("area_step", "0"), ("supersample", "1")}
     runs = [r for r in full_sweep() if (r[0], r[1]) in keep]
     if lights > 1:
-        one_light = {("image_size", "96"): ("image_size", "64", {"data": {"image_size": 64}}),
-                     ("area_step", "0"): ("area_step", "0.1", {"reg": {"area_step": 0.1}}),
-                     ("supersample", "1"): ("supersample", "2", {"model": {"supersample": 2}})}
-        runs = [one_light.get((r[0], r[1]), r) for r in runs]
+        # The preset already has the several-light values: try the one-light ones instead.
+        from shadowcarve.fitting.config import PRESETS, difference, resolve
+
+        one_light = difference(PRESETS["default"], resolve("default", lights=lights))
+        knobs = {key.split(".")[-1] for key in one_light}
+        runs = [r for r in runs if r[0] not in knobs]
+        for key, value in one_light.items():
+            table, name = key.split(".")
+            runs.append((name, str(value), {table: {name: value}}))
     return runs
 
 

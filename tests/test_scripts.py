@@ -35,17 +35,17 @@ def test_every_sweep_configuration_is_a_valid_config():
 
 
 def test_no_sweep_row_repeats_the_base():
-    """With several lights the default is 96 px without the area step and without the
-    supersampled march, so those rows would repeat the base; they become the one-light
-    values, and every row differs. With one light every row of the full sweep differs too."""
+    """With several lights the default has SEVERAL_LIGHTS's values, so those rows would
+    repeat the base; they become the one-light values, and every row differs. With one
+    light every row of the full sweep differs too."""
     from shadowcarve.fitting.config import merge, resolve, to_dict
 
     avt = load("accuracy_vs_time")
     one, several = avt.small_sweep(1), avt.small_sweep(8)
     names = [f"{k}={v}" for k, v, _ in several]
-    assert len(several) == len(one)
-    assert "image_size=64" in names and "area_step=0.1" in names
-    assert "image_size=96" not in names and "area_step=0" not in names
+    assert len(several) == len(one) + 1  # three one-light values replace two rows
+    assert "min_image_size=64" in names and "area_step=0.1" in names
+    assert "area_step=0" not in names
     assert "supersample=2" in names and "supersample=1" not in names
     default = resolve("default", lights=8)
     base = to_dict(default)
