@@ -38,8 +38,9 @@ def normals_from_depth(z: np.ndarray, intr: Intrinsics) -> np.ndarray:
 
 
 def mesh_z_depth(mesh: trimesh.Trimesh | None, ds: Dataset, frame: int) -> np.ndarray:
-    """z-depth of the first hit of ``mesh`` or the dataset's receivers from a frame's
-    camera, (h, w); where nothing is hit, the largest depth seen."""
+    """z-depth of the first hit of ``mesh`` or the dataset's receivers (without any, the
+    bounds' far plane, :func:`far_plane`) from a frame's camera, (h, w); where nothing is
+    hit, the largest depth seen."""
     import mitsuba as mi
 
     from ..model.jit import point_array, vector_array
@@ -47,7 +48,7 @@ def mesh_z_depth(mesh: trimesh.Trimesh | None, ds: Dataset, frame: int) -> np.nd
 
     intr, c2w = ds.frames[frame].intrinsics, ds.frames[frame].c2w
     origins, directions = pixel_rays(intr, c2w)
-    t = receiver_distance(origins, directions, ds.receivers)
+    t = receiver_distance(origins, directions, ds.receivers or far_plane(ds, frame))
     if mesh is not None and len(mesh.faces):
         si = mesh_scene(mesh).ray_intersect(mi.Ray3f(point_array(origins),
                                                      vector_array(directions)))
@@ -58,6 +59,24 @@ def mesh_z_depth(mesh: trimesh.Trimesh | None, ds: Dataset, frame: int) -> np.nd
     finite = np.isfinite(z)
     z = np.where(finite, z, z[finite].max() if finite.any() else 0.0)
     return z.reshape(intr.h, intr.w)
+
+
+def far_plane(ds: Dataset, frame: int) -> list:
+    """A plane square to the camera's axis through the bounds' corner farthest along it:
+    what an empty box shows (the flat baseline of a relief with no floor)."""
+    from ..elements import Receiver
+
+    if ds.bounds is None:
+        return []
+    c2w = np.asarray(ds.frames[frame].c2w)
+    forward, right, up = -c2w[:3, 2], c2w[:3, 0], c2w[:3, 1]
+    corners = np.array([[x, y, z] for x in (ds.bounds.lo[0], ds.bounds.hi[0])
+                        for y in (ds.bounds.lo[1], ds.bounds.hi[1])
+                        for z in (ds.bounds.lo[2], ds.bounds.hi[2])])
+    depth = float(((corners - c2w[:3, 3]) @ forward).max())
+    size = 100.0 * depth
+    return [Receiver("far plane", tuple(c2w[:3, 3] + depth * forward), tuple(size * right),
+                     tuple(size * up))]
 
 
 def view_truth(ds: Dataset) -> tuple[np.ndarray, np.ndarray]:
