@@ -21,9 +21,9 @@ ground-truth evaluation at every stage end, meshes, renders and the report).
 from __future__ import annotations
 
 import argparse
-import os
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path

@@ -22,8 +22,8 @@ Every fit is its own ``shadowcarve fit`` process; results go to
 from __future__ import annotations
 
 import argparse
-import os
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path

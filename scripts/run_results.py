@@ -14,8 +14,8 @@ printed as Markdown and the raw metrics are written to
 from __future__ import annotations
 
 import argparse
-import os
 import json
+import os
 import subprocess
 import sys
 import time

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -12,7 +10,12 @@ from shadowcarve.cli import main
 from shadowcarve.data.dataset import load_dataset
 from shadowcarve.data.deepshadow import heightfield_mesh, import_deepshadow
 from shadowcarve.fitting.mesh_masks import occluder_scene, shadow_masks
-from shadowcarve.fitting.view_metrics import mesh_z_depth, normals_from_depth, view_errors, view_truth
+from shadowcarve.fitting.view_metrics import (
+    mesh_z_depth,
+    normals_from_depth,
+    view_errors,
+    view_truth,
+)
 
 from .conftest import REPO
 

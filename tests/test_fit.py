@@ -23,6 +23,7 @@ def shrunk(preset):
     base = PRESETS[preset]
     stages = [dict(s.__dict__, iterations=2) for s in base.stages]
     return merge(base, {"stages": stages, "data": {"image_size": 16},
+                        "optim": {"start": "hull"},
                         "carve": {"resolution": 16, "iterations": 2}}, preset)
 
 
@@ -40,10 +41,10 @@ def test_every_preset_runs(preset, tiny, tmp_path):
 
 def test_carve_method_and_depth_test(tiny, tmp_path):
     cfg = merge(shrunk("quick"), {"method": "carve"}, "test")
-    metrics = run_fit(tiny, tmp_path / "carve", cfg)
+    metrics = run_fit(tiny, tmp_path / "carve", cfg, renders=False)
     assert "fit" not in metrics and metrics["carve"]["volumetric_iou"] > 0
     cfg = merge(shrunk("quick"), {"shadow_test": "depth"}, "test")
-    assert np.isfinite(run_fit(tiny, tmp_path / "depth", cfg)["fit"]["mask_iou"])
+    assert np.isfinite(run_fit(tiny, tmp_path / "depth", cfg, renders=False)["fit"]["mask_iou"])
 
 
 def test_sphere_is_recovered(tmp_path):
@@ -60,7 +61,7 @@ def test_sphere_is_recovered(tmp_path):
               {"resolution": 32, "sigma_px": 1.0, "iterations": 80, "lr": 0.2}]
     cfg = merge(PRESETS["quick"], {"data": {"image_size": 32}, "carve": {"resolution": 32},
                                    "stages": stages}, "test")
-    metrics = run_fit(data, tmp_path / "run", cfg)
+    metrics = run_fit(data, tmp_path / "run", cfg, renders=False)
     assert metrics["fit"]["volumetric_iou"] >= 0.9
     assert metrics["fit"]["volumetric_iou"] > metrics["carve"]["volumetric_iou"]
     assert metrics["fit"]["mask_iou"] > 0.8
@@ -77,7 +78,7 @@ def test_resume_gives_the_same_result(tiny, tmp_path, area_step, cut):
     cfg = shrunk("default")
     if area_step is not None:
         cfg = merge(cfg, {"reg": {"area_step": area_step}}, "test")
-    whole = run_fit(tiny, tmp_path / "whole", cfg)
+    whole = run_fit(tiny, tmp_path / "whole", cfg, renders=False)
 
     def interrupt_stage(k, stage):
         if cut == "stage boundary" and k == 1:
@@ -88,9 +89,10 @@ def test_resume_gives_the_same_result(tiny, tmp_path, area_step, cut):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        run_fit(tiny, tmp_path / "cut", cfg, on_stage=interrupt_stage, on_step=interrupt_step)
+        run_fit(tiny, tmp_path / "cut", cfg, on_stage=interrupt_stage, on_step=interrupt_step,
+                renders=False)
     assert not (tmp_path / "cut" / "metrics.json").exists()
-    resumed = run_fit(tiny, tmp_path / "cut", cfg, resume=True)
+    resumed = run_fit(tiny, tmp_path / "cut", cfg, resume=True, renders=False)
     a = np.load(tmp_path / "whole" / "density.npz")["raw"]
     b = np.load(tmp_path / "cut" / "density.npz")["raw"]
     if area_step == 0.0:
@@ -104,11 +106,11 @@ def test_resume_gives_the_same_result(tiny, tmp_path, area_step, cut):
 
 def test_resume_is_refused_with_another_configuration(tiny, tmp_path, capsys):
     cfg = shrunk("quick")
-    run_fit(tiny, tmp_path / "run", cfg)
+    run_fit(tiny, tmp_path / "run", cfg, renders=False)
     before = (tmp_path / "run" / "config.toml").read_text()
     other = merge(cfg, {"seed": 5}, "test")
     with pytest.raises(ShadowcarveError, match="another configuration.*seed = 5"):
-        run_fit(tiny, tmp_path / "run", other, resume=True)
+        run_fit(tiny, tmp_path / "run", other, resume=True, renders=False)
     assert (tmp_path / "run" / "config.toml").read_text() == before  # history kept
     # The CLI: a different preset is refused in one line with exit status 2.
     assert main(["fit", str(tiny), "--resume", "--out", str(tmp_path / "run"),
@@ -124,28 +126,28 @@ def test_resume_is_refused_with_another_configuration(tiny, tmp_path, capsys):
 
 def test_bad_inputs(tiny, tmp_path, capsys):
     with pytest.raises(DatasetError, match="is not a dataset"):
-        run_fit(tmp_path, tmp_path / "run", shrunk("quick"))
+        run_fit(tmp_path, tmp_path / "run", shrunk("quick"), renders=False)
     broken = tmp_path / "broken"
     shutil.copytree(tiny, broken)
     obj = json.loads((broken / "transforms.json").read_text())
     obj["frames"][0]["w"] = 99
     (broken / "transforms.json").write_text(json.dumps(obj))
     with pytest.raises(DatasetError, match="expected 99x16"):
-        run_fit(broken, tmp_path / "run", shrunk("quick"))
+        run_fit(broken, tmp_path / "run", shrunk("quick"), renders=False)
     dark = tmp_path / "nolight"
     shutil.copytree(tiny, dark)
     obj = json.loads((dark / "transforms.json").read_text())
     obj["lights"] = []
     (dark / "transforms.json").write_text(json.dumps(obj))
     with pytest.raises(DatasetError, match="no light"):
-        run_fit(dark, tmp_path / "run", shrunk("quick"))
+        run_fit(dark, tmp_path / "run", shrunk("quick"), renders=False)
     empty = tmp_path / "empty"
     shutil.copytree(tiny, empty)
     from PIL import Image
     for mask in (empty / "masks").iterdir():
         Image.fromarray(np.zeros((16, 16), np.uint8)).save(mask)
     with pytest.raises(DatasetError, match="every mask is empty"):
-        run_fit(empty, tmp_path / "run", shrunk("quick"))
+        run_fit(empty, tmp_path / "run", shrunk("quick"), renders=False)
     with pytest.raises(ShadowcarveError, match="unknown preset"):
         resolve("fast")
     # the CLI: one line, exit 2, no traceback
@@ -204,7 +206,7 @@ def test_views_and_eval_every(tiny, tmp_path):
     cfg = merge(shrunk("quick"), {"data": {"views": 3, "image_size": 16}, "eval_every": 1,
                                   "stages": [{"resolution": 8, "sigma_px": 1.0,
                                               "iterations": 3, "lr": 0.2}]}, "test")
-    run_fit(tiny, tmp_path / "run", cfg)
+    run_fit(tiny, tmp_path / "run", cfg, renders=False)
     evals = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text()
              .splitlines() if '"eval"' in line]
     assert [e["step"] for e in evals] == [1, 2, 3]
@@ -246,7 +248,7 @@ def read_vol(path) -> np.ndarray:
 
 
 def test_mesh_is_cut_at_the_configured_level(tiny, tmp_path):
-    base = run_fit(tiny, tmp_path / "a", shrunk("quick"))
+    base = run_fit(tiny, tmp_path / "a", shrunk("quick"), renders=False)
     assert base["surface_optical_depth"] == SURFACE_OPTICAL_DEPTH
     # The mesh is the level set of the marched field, which density.vol holds.
     bounds = Bounds.from_json(base["bounds"])
@@ -258,7 +260,7 @@ def test_mesh_is_cut_at_the_configured_level(tiny, tmp_path):
     assert len(mesh.faces) > 100 and mesh.volume == pytest.approx(marched.volume, rel=1e-6)
     half = 0.5 * SURFACE_OPTICAL_DEPTH
     cfg = merge(shrunk("quick"), {"mesh": {"surface_optical_depth": half}}, "test")
-    lower = run_fit(tiny, tmp_path / "b", cfg)
+    lower = run_fit(tiny, tmp_path / "b", cfg, renders=False)
     assert lower["density_level"] == pytest.approx(base["density_level"] * 0.5)
     assert lower["surface_optical_depth"] == half
     with pytest.raises(ShadowcarveError):

@@ -24,6 +24,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from ..cameras import Intrinsics
 from ..elements import Bounds, Light, Receiver
@@ -158,11 +159,9 @@ def import_deepshadow(src, out) -> Dataset:
     return ds
 
 
-def heightfield_mesh(z: np.ndarray, intr: Intrinsics, cam: np.ndarray) -> "trimesh.Trimesh":
+def heightfield_mesh(z: np.ndarray, intr: Intrinsics, cam: np.ndarray) -> trimesh.Trimesh:
     """The surface a z-depth map (h, w) shows from a camera at ``cam`` looking down -Z:
     one vertex per pixel centre, two triangles per pixel square (open, no sides)."""
-    import trimesh
-
     h, w = z.shape
     u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
     points = np.stack([cam[0] + (u - intr.cx) / intr.fl_x * z,

@@ -207,16 +207,20 @@ SEVERAL_LIGHTS = {"data": {"min_image_size": 96}, "reg": {"area_step": 0.0},
                   "model": {"supersample": 1}}
 
 
-def shadow_config(cfg: FitConfig, samples_per_voxel: float):
+def shadow_config(cfg: FitConfig, samples_per_voxel: float | None = None):
     """The forward model's settings for the marched grid of a fit.
 
-    ``samples_per_voxel`` is per voxel of the fit's grid; the marched grid is
+    ``samples_per_voxel`` is per voxel of the fit's grid (default: the last stage's, what
+    the fit ends on and is evaluated with); the marched grid is
     ``cfg.model.supersample`` times finer, so its per-voxel settings are scaled to keep
     the samples per world length, the shadow bias's world length and the light map's
     rays the same.
     """
     from ..model.shadow import ShadowConfig
 
+    if samples_per_voxel is None:
+        samples_per_voxel = cfg.stages[-1].samples_per_voxel if cfg.stages else \
+            Stage.samples_per_voxel
     f = cfg.model.supersample
     base = ShadowConfig()
     return ShadowConfig(test=cfg.shadow_test, samples_per_voxel=samples_per_voxel / f,

@@ -14,7 +14,7 @@ from ..elements import Bounds
 from ..model.grid import DensityGrid
 from ..model.jit import point_array, vector_array
 from ..model.shadow import ShadowConfig, ShadowModel
-from .config import FitConfig, Stage, shadow_config
+from .config import FitConfig, shadow_config
 from .frames import FrameSet
 from .mesh import density_level, extract
 from .mesh_masks import mask_iou
@@ -105,7 +105,7 @@ class Metrics:
 def evaluation_samples(cfg: FitConfig) -> float:
     """Samples per voxel the evaluation marches with: the last stage's (what the fit
     ended on), or a stage's default for carving alone."""
-    return cfg.stages[-1].samples_per_voxel if cfg.stages else Stage.samples_per_voxel
+    return shadow_config(cfg).samples_per_voxel * cfg.model.supersample
 
 
 class Evaluator:
