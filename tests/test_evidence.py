@@ -83,3 +83,21 @@ def test_working_width_follows_the_thinnest_parts():
     assert thin_fraction(masks, 64) > 0.25
     assert working_width(masks, 64, 0.25) == 128
     assert working_width(masks[:, :, :64], 64, 0.25) == 64  # never above the data's own
+
+
+def test_shadow_recall_tells_a_hull_that_misses_the_object(tiny):
+    """An empty hull casts none of the observed shadows; the full box casts them all."""
+    from shadowcarve.data.dataset import load_dataset
+    from shadowcarve.fitting.config import PRESETS, shadow_config
+    from shadowcarve.fitting.evidence import TrainingError
+    from shadowcarve.fitting.frames import load_frames
+    from shadowcarve.fitting.pipeline import hull_grid
+    from shadowcarve.model.shadow import ShadowModel
+
+    ds = load_dataset(tiny)
+    frames = load_frames(ds, 16, 10)
+    model = ShadowModel(ds.lights, ds.receivers, ds.bounds, shadow_config(PRESETS["quick"]))
+    error = TrainingError(model, frames, 1)
+    empty, full = np.zeros((16,) * 3, bool), np.ones((16,) * 3, bool)
+    assert error.shadow_recall(hull_grid(empty, ds.bounds)) == 0.0
+    assert error.shadow_recall(hull_grid(full, ds.bounds)) > 0.9

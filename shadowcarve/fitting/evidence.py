@@ -84,6 +84,24 @@ class TrainingError:
                                  vector_array(directions[pix]),
                                  float_array(frames.masks[sel].ravel())))
 
+    def shadow_recall(self, grid: DensityGrid) -> float:
+        """Share of the observed shadow pixels (coverage > 1/2) that ``grid`` explains:
+        predicts in shadow, or blocks the camera ray of. A hull that contains the object
+        does one or the other for every such pixel (the ray meets the object's dark side,
+        hence the hull; or it reaches floor in the object's shadow, hence in the hull's,
+        unless the hull blocks it first), so a conservative hull's recall is near 1."""
+        hit = total = 0.0
+        view = grid.marched(self.supersample)
+        with dr.suspend_grad():
+            sigma = view.sigma()
+            for light, o, d, target in self.batches:
+                pred = self.model.predict(view, sigma, light, o, d, 0.5)
+                dark = target > 0.5
+                total += float(dr.count(dark)[0])
+                explained = (pred.shadow > 0.5) | (pred.opacity > 0.5)
+                hit += float(dr.count(dark & explained)[0])
+        return hit / total if total else 1.0
+
     def __call__(self, grid: DensityGrid) -> float:
         view = grid.marched(self.supersample)
         total = 0.0

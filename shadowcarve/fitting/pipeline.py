@@ -30,6 +30,9 @@ from .frames import FrameSet, load_frames
 from .mesh import extract
 from .region import hull_bounds, start_region
 from .runs import CHECKPOINT, check_resume, run_stamp
+
+#: A carved hull must cast this share of the observed shadows for the fit to stay in it.
+HULL_MIN_RECALL = 0.9
 from .trainer import Trainer
 
 
@@ -57,6 +60,8 @@ class FitState:
     mesh: trimesh.Trimesh | None = None
     prune: dict = field(default_factory=dict)
     """What evidence pruning removed (``fitting/evidence.py``)."""
+    hull_check: dict = field(default_factory=dict)
+    """``shadow_recall`` of the carved hull and whether the fit ``trusted`` it."""
     times: dict = field(default_factory=dict)
     """``carve_s`` and ``stages_s``."""
 
@@ -135,8 +140,15 @@ def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
     if cfg.method == "carve":
         state.grid, state.mesh = state.carve_grid, carve_mesh
         return state
-    trainer = Trainer(frames, dataset.lights, dataset.receivers, bounds, cfg, hull,
+    # A hull that misses observed shadows did not contain the object (carving's shadow
+    # volumes assume the floor under an object is seen dark or not at all, which a flat
+    # object lit from above breaks): the fit then acts in the whole box, from empty space.
+    recall = TrainingError(evaluator.model(False), frames, 1).shadow_recall(state.carve_grid)
+    state.hull_check = {"shadow_recall": recall, "trusted": recall >= HULL_MIN_RECALL}
+    trainer = Trainer(frames, dataset.lights, dataset.receivers, bounds, cfg,
+                      hull if state.hull_check["trusted"] else np.ones_like(hull),
                       evaluate=evaluator)
+    trainer.hull_trusted = state.hull_check["trusted"]
     stamp = run_stamp(cfg, dataset) if out is not None else ""
     if resume and out is not None and (Path(out) / CHECKPOINT).is_file():
         trainer.load(Path(out) / CHECKPOINT, stamp)
@@ -196,12 +208,14 @@ def evaluate(state: FitState) -> dict:
     out["surface_optical_depth"] = cfg.mesh.surface_optical_depth
     if state.prune:
         out["prune"] = state.prune
+    out["hull"] = state.hull_check
     if state.dataset.view_gt is not None:
         from .view_metrics import view_metrics
 
         out["view"] = view_metrics(state.dataset, {"fit": state.mesh, "carve": state.carve_mesh,
                                                    "flat floor": None})
-    out["undetermined"] = undetermined(state.hull,
+    open_space = state.hull if state.hull_check.get("trusted", True) else np.ones_like(state.hull)
+    out["undetermined"] = undetermined(open_space,
                                        ev.view(state.grid).sigma_numpy() >= out["density_level"])
     return out
 

@@ -87,6 +87,9 @@ class Trainer:
 
             self.objects = float_array(object_pixels(frames, lights, receivers, bounds, hull))
         self.history = History()
+        self.hull_trusted = True
+        """False when the carved hull missed observed shadows (``optim.start = "auto"``
+        then starts from empty space)."""
         self.grid: DensityGrid | None = None
         self.adam: Adam | None = None
         self.stages_done = 0
@@ -110,7 +113,8 @@ class Trainer:
         start = self.cfg.optim.start
         if start == "auto":
             cameras = len(np.unique(self.frames.frame_camera[self.frames.train]))
-            start = "hull" if cameras >= MIN_CAMERAS_FOR_SHADOW_VOLUME else "empty"
+            trusted = cameras >= MIN_CAMERAS_FOR_SHADOW_VOLUME and self.hull_trusted
+            start = "hull" if trusted else "empty"
         return start == "hull"
 
     def initial_grid(self, stage: Stage) -> DensityGrid:
