@@ -352,5 +352,7 @@ SHAPES: dict[str, tuple[str, Callable[[np.random.Generator], trimesh.Trimesh]]] 
     "plate": ("flat", plate), "disc": ("flat", disc),
     "pole": ("tall", pole), "tower": ("tall", tower),
     "floating_sphere": ("floating", floating_sphere), "floating_box": ("floating", floating_box),
-    "cone": ("solid", cone), "arch": ("genus", arch),
+    # The cone comes last so that its light is "behind": under the high light its shadow
+    # falls entirely under its own base, and its masks would be empty.
+    "arch": ("genus", arch), "cone": ("solid", cone),
 }
