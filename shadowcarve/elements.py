@@ -14,10 +14,16 @@ import numpy as np
 LIGHT_TYPES = ("point", "spot", "directional")
 
 
+#: Largest coordinate magnitude taken as a position, direction or extent (world units):
+#: anything beyond is a corrupt value, not a scene.
+MAX_COORD = 1e6
+
+
 def _vec(values, n: int = 3) -> tuple[float, ...]:
     arr = np.asarray(values, dtype=np.float64).reshape(-1)
-    if arr.size != n or not np.all(np.isfinite(arr)):
-        raise ValueError(f"expected {n} finite numbers, got {values!r}")
+    if arr.size != n or not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > MAX_COORD):
+        raise ValueError(f"expected {n} finite numbers of at most {MAX_COORD:g} in magnitude, "
+                         f"got {values!r}")
     return tuple(float(x) for x in arr)
 
 
@@ -162,7 +168,8 @@ class Bounds:
     def __post_init__(self):
         object.__setattr__(self, "lo", _vec(self.lo))
         object.__setattr__(self, "hi", _vec(self.hi))
-        if not np.all(np.asarray(self.hi) > np.asarray(self.lo)):
+        extent = np.asarray(self.hi) - np.asarray(self.lo)
+        if not np.all(extent > 1e-6 * max(float(extent.max()), 1e-300)):
             raise ValueError(f"bounds must have max > min on every axis, got {self.lo} .. {self.hi}")
 
     def to_json(self) -> list:

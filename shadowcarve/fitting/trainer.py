@@ -33,6 +33,9 @@ from .optim import Adam
 TILE = 8
 #: Raw value of space outside the allowed region (density ~1e-13 per voxel).
 EMPTY_RAW = -30.0
+#: With few cameras the fit starts from the hull only when carving proved at least this
+#: much of the box empty (a hull that is most of the box bounds nothing).
+MAX_HULL_SHARE = 0.75
 
 
 @dataclass
@@ -113,8 +116,9 @@ class Trainer:
         start = self.cfg.optim.start
         if start == "auto":
             cameras = len(np.unique(self.frames.frame_camera[self.frames.train]))
-            trusted = cameras >= MIN_CAMERAS_FOR_SHADOW_VOLUME and self.hull_trusted
-            start = "hull" if trusted else "empty"
+            bounded = cameras >= MIN_CAMERAS_FOR_SHADOW_VOLUME or (
+                self.hull is not None and float(self.hull.mean()) <= MAX_HULL_SHARE)
+            start = "hull" if bounded and self.hull_trusted else "empty"
         return start == "hull"
 
     def initial_grid(self, stage: Stage) -> DensityGrid:
