@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cameras import Intrinsics
-from ..elements import Bounds, Light, Receiver
+from ..elements import MAX_COORD, Bounds, Light, Receiver
 from ..errors import DatasetError
 from ..files import write_atomic
 from . import images
@@ -125,8 +125,9 @@ def check_rigid(matrix, what: str) -> np.ndarray:
         m = np.asarray(matrix, dtype=np.float64)
     except (TypeError, ValueError):
         raise DatasetError(f"{what}: transform_matrix is not numeric") from None
-    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-        raise DatasetError(f"{what}: transform_matrix must be 4x4 and finite, got shape {m.shape}")
+    if m.shape != (4, 4) or not np.all(np.isfinite(m)) or np.any(np.abs(m) > MAX_COORD):
+        raise DatasetError(f"{what}: transform_matrix must be 4x4 and finite, of at most "
+                           f"{MAX_COORD:g} in magnitude (shape {m.shape})")
     if not np.allclose(m[3], [0, 0, 0, 1], atol=1e-6):
         raise DatasetError(f"{what}: transform_matrix's last row must be [0, 0, 0, 1]")
     rot = m[:3, :3]
@@ -166,9 +167,16 @@ def _parse_frame(i: int, obj: dict, base: Intrinsics, n_lights: int) -> Frame:
         if key not in obj:
             raise DatasetError(f"{what}: missing {key!r}")
     light_index = obj.get("light_index", 0)
-    if not isinstance(light_index, int) or not 0 <= light_index < n_lights:
+    if isinstance(light_index, bool) or not isinstance(light_index, int) or \
+            not 0 <= light_index < n_lights:
         raise DatasetError(f"{what}: light_index {light_index!r} is out of range "
                            f"(the dataset has {n_lights} light(s))")
+    for key in ("shadow_mask_path", "depth_file_path", "file_path"):
+        if key in obj and obj[key] is not None and not isinstance(obj[key], str):
+            raise DatasetError(f"{what}: {key} must be a path (a string)")
+    camera = obj.get("camera_index")
+    if camera is not None and (isinstance(camera, bool) or not isinstance(camera, int)):
+        raise DatasetError(f"{what}: camera_index must be an integer")
     return Frame(c2w=check_rigid(obj["transform_matrix"], what), light_index=light_index,
                  shadow_mask_path=str(obj["shadow_mask_path"]),
                  intrinsics=_parse_intrinsics(obj, base, what),
@@ -251,6 +259,8 @@ def load_dataset(root, check_files: bool = True) -> Dataset:
     if not isinstance(frames_json, list) or not frames_json:
         raise DatasetError(f"{path}: 'frames' is missing or empty")
     frames = [_parse_frame(i, f, intr, len(lights)) for i, f in enumerate(frames_json)]
+    if not isinstance(obj.get("gt_mesh_path", ""), str):
+        raise DatasetError(f"{path}: gt_mesh_path must be a path (a string)")
     ds = Dataset(root=root, intrinsics=intr, lights=lights, frames=frames, bounds=bounds,
                  receivers=receivers, gt_mesh_path=obj.get("gt_mesh_path"),
                  view_gt=_parse_view_gt(obj.get("view_ground_truth"), len(frames), path))
