@@ -251,8 +251,9 @@ def load_dataset(root, check_files: bool = True) -> Dataset:
         lights = [Light.from_json(x) for x in obj.get("lights", [])]
         receivers = [Receiver.from_json(x) for x in obj.get("receivers", [])]
         bounds = Bounds.from_json(obj["bounds"]) if "bounds" in obj else None
-    except (KeyError, TypeError, ValueError) as exc:
-        raise DatasetError(f"{path}: {exc}") from None
+    except (AttributeError, KeyError, TypeError, ValueError) as exc:
+        raise DatasetError(f"{path}: lights, receivers and bounds must be as docs/data_format.md "
+                           f"says ({type(exc).__name__}: {exc})") from None
     if not lights:
         raise DatasetError(f"{path}: the dataset has no light ('lights' is missing or empty)")
     frames_json = obj.get("frames")
