@@ -22,6 +22,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", help="a run folder of shadowcarve fit")
     parser.add_argument("--out", default=str(ROOT / "docs" / "figure.png"))
+    parser.add_argument("--dataset", help="the run's dataset folder (default: the one metrics.json "
+                        "names)")
     args = parser.parse_args(argv)
     run = Path(args.run)
     if not (run / "metrics.json").is_file() or not (run / "mesh.ply").is_file():
@@ -41,8 +43,7 @@ def main(argv=None) -> int:
 
     init("cpu")
     metrics = json.loads((run / "metrics.json").read_text())
-    ds = load_dataset(ROOT / metrics["dataset"] if not Path(metrics["dataset"]).is_absolute()
-                      else metrics["dataset"])
+    ds = load_dataset(args.dataset or metrics["dataset"])
     picks = np.linspace(0, len(ds.frames) - 1, 3).round().astype(int)
     with tempfile.TemporaryDirectory() as tmp:
         render = Path(tmp) / "mesh.png"

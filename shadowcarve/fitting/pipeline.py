@@ -195,7 +195,7 @@ def evaluate(state: FitState) -> dict:
     """The numbers of a fit: the result's and the carving baseline's held-out mask and
     geometry metrics, what was pruned and how much the masks left open (``metrics.json``)."""
     ev, cfg = state.evaluator, state.cfg
-    out = {"dataset": str(state.dataset.root), "method": cfg.method,
+    out = {"dataset": str(Path(state.dataset.root).resolve()), "method": cfg.method,
            "bounds": state.bounds.to_json(), "bounds_from": state.bounds_from,
            "image_width": state.frames.intrinsics.w, "smooth_pairs": cfg.mesh.smooth_pairs,
            "carve": ev.numbers(state.carve_grid, state.carve_mesh, fitted=False).to_json()}
