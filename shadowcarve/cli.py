@@ -44,6 +44,34 @@ def cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+class _stop_between_steps:
+    """Ctrl-C during a fit asks it to stop at the next step, where Python code runs (an
+    interrupt inside a Dr.Jit kernel call would not arrive as KeyboardInterrupt); a
+    second Ctrl-C stops at once."""
+
+    def __enter__(self):
+        import signal
+
+        self.requested = False
+        self._old = signal.signal(signal.SIGINT, self._request)
+        return self
+
+    def _request(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def check(self) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+
+    def __exit__(self, *exc):
+        import signal
+
+        signal.signal(signal.SIGINT, self._old)
+        return False
+
+
 def cmd_fit(args: argparse.Namespace) -> int:
     """Reconstruct a density grid and a mesh from shadow masks."""
     from rich.progress import (
@@ -87,14 +115,16 @@ def cmd_fit(args: argparse.Namespace) -> int:
     columns = (TextColumn("[bold]{task.description}"), BarColumn(),
                TextColumn("{task.completed}/{task.total}"), TextColumn("loss {task.fields[loss]}"),
                TimeElapsedColumn(), TimeRemainingColumn())
-    with Progress(*columns) as bar:
+    with Progress(*columns) as bar, _stop_between_steps() as stop:
         tasks = {}
 
         def on_stage(k, stage):
+            stop.check()
             tasks[k] = bar.add_task(f"stage {k + 1}/{len(cfg.stages)} {stage.resolution}³ "
                                     f"σ={stage.sigma_px:g}px", total=stage.iterations, loss="-")
 
         def on_step(k, i, record):
+            stop.check()
             if i % 5 == 0 or i + 1 == cfg.stages[k].iterations:
                 bar.update(tasks[k], completed=i + 1, loss=f"{record['mask_loss']:.4f}")
 

@@ -26,7 +26,7 @@ def _fit(tiny, out, preset, toml, resume=False):
     argv = [sys.executable, "-m", "shadowcarve", "fit", str(tiny), "--out", str(out),
             "--no-renders"]
     argv += ["--resume"] if resume else ["--preset", preset, "--config", str(toml)]
-    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
 def _wait_for(path, proc, timeout=240.0):
@@ -45,19 +45,22 @@ def test_a_killed_fit_resumes_to_the_same_grid(tiny, tmp_path, preset, how):
     toml.write_text(COMMON + SMALL[preset])
     whole = _fit(tiny, tmp_path / "whole", preset, toml)
     assert whole.wait(timeout=600) == 0, whole.communicate()[1][-500:]
+    whole.communicate()
     cut = tmp_path / "cut"
     proc = _fit(tiny, cut, preset, toml)
     _wait_for(cut / "checkpoint.npz", proc)  # the first stage is done
     if how.startswith("SIGINT"):
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=120) == 130
+        err = proc.communicate(timeout=120)[1]
+        assert proc.returncode == 130, err[-500:]
     else:
         time.sleep(0.5)  # into the second stage
         os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=60)
+        proc.communicate(timeout=60)
     assert not (cut / "metrics.json").exists()
     again = _fit(tiny, cut, preset, toml, resume=True)
-    assert again.wait(timeout=600) == 0, again.communicate()[1][-500:]
+    err = again.communicate(timeout=600)[1]
+    assert again.returncode == 0, err[-500:]
     a = np.load(tmp_path / "whole" / "density.npz")["raw"]
     b = np.load(cut / "density.npz")["raw"]
     np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
