@@ -14,7 +14,7 @@ REPO = Path(__file__).resolve().parent.parent
 SCENES = REPO / "scenes"
 
 
-@pytest.fixture(scope="session", autouse=True)
+@pytest.fixture(scope="package", autouse=True)
 def variant():
     """Every test runs on the CPU variant ``llvm_ad_rgb``."""
     info = init("cpu")
@@ -93,7 +93,7 @@ def sphere_dataset(folder, views=24, size=32, lights=RING):
     return folder / "data"
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def tiny(tmp_path_factory):
     """A sphere under one light, 8 views of 16 px."""
     one = '<emitter type="point"><point name="position" x="1.5" y="3" z="1"/></emitter>'
