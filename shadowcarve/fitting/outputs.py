@@ -69,12 +69,12 @@ def _figures(state, view, out: Path) -> list[str]:
     meshes += [("carving", state.carve_mesh)]
     report.render_meshes(meshes, out / "meshes.png")
     if fitted:
-        undetermined(state.hull, view.sigma_numpy() >= ev.level(state.grid),
+        undetermined(state.open_space, view.sigma_numpy() >= ev.level(state.grid),
                      out / "undetermined.png")
     if ds.view_gt is not None:
         from .view_metrics import view_metrics
 
-        view_metrics(ds, {"fit": state.mesh, "carving": state.carve_mesh, "flat floor": None},
+        view_metrics(ds, {"fit": state.mesh, "carve": state.carve_mesh, "flat floor": None},
                      out / "view.png")
     return [n for n in ("loss.png", "masks.png", "meshes.png", "undetermined.png", "view.png")
             if (out / n).is_file()]

@@ -65,6 +65,12 @@ class FitState:
     times: dict = field(default_factory=dict)
     """``carve_s`` and ``stages_s``."""
 
+    @property
+    def open_space(self) -> np.ndarray:
+        """Where the masks do not prove space empty: the hull, or the whole box when the
+        hull was not trusted (bool [z, y, x])."""
+        return self.hull if self.hull_check.get("trusted", True) else np.ones_like(self.hull)
+
 
 def choose_bounds(ds: Dataset, frames: FrameSet, cfg: FitConfig) -> tuple[Bounds, str]:
     """Explicit bounds, the dataset's, or the box of a carved hull (see ``FitConfig.bounds_from``).
@@ -214,8 +220,7 @@ def evaluate(state: FitState) -> dict:
 
         out["view"] = view_metrics(state.dataset, {"fit": state.mesh, "carve": state.carve_mesh,
                                                    "flat floor": None})
-    open_space = state.hull if state.hull_check.get("trusted", True) else np.ones_like(state.hull)
-    out["undetermined"] = undetermined(open_space,
+    out["undetermined"] = undetermined(state.open_space,
                                        ev.view(state.grid).sigma_numpy() >= out["density_level"])
     return out
 
