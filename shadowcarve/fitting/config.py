@@ -291,15 +291,19 @@ def _from_dict(cls, data, where: str):
 
 
 def _check_bounds(name: str, value):
+    """``value`` as checked ``Bounds`` lists (the dataset's own rule), or a ValueError."""
     if value is None:
         return None
-    ok = (isinstance(value, (list, tuple)) and len(value) == 2 and
-          all(isinstance(c, (list, tuple)) and len(c) == 3 and
-              all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in c)
-              for c in value))
-    if not ok or any(a >= b for a, b in zip(*value)):
-        raise ValueError(f"{name} must be [[xmin, ymin, zmin], [xmax, ymax, zmax]] with min < max")
-    return [list(map(float, c)) for c in value]
+    from ..elements import Bounds
+
+    if isinstance(value, (list, tuple)) and any(
+            isinstance(x, bool) for c in value if isinstance(c, (list, tuple)) for x in c):
+        raise ValueError(f"{name} must hold numbers, not booleans")
+    try:
+        return Bounds.from_json(value).to_json()
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be [[xmin, ymin, zmin], [xmax, ymax, zmax]] with "
+                         f"min < max ({exc})") from None
 
 
 def merge(base: FitConfig, overrides: dict, where: str) -> FitConfig:
