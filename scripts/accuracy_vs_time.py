@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 import tomli_w
 
 from shadowcarve.fitting.config import PRESETS, resolve, to_dict
+from shadowcarve.sweep import add_ray_argument, run_jobs
 
 
 def schedule(preset: str) -> list[tuple]:
@@ -236,31 +237,44 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _fit_job(job: tuple) -> dict | None:
+    """One sweep row's fit (a Ray task with ``--ray``): ``run_one`` of a job tuple."""
+    scene, preset, overrides, run, lights = job
+    os.chdir(ROOT)
+    return run_one(scene, preset, overrides, run, lights)
+
+
 def sweep(args) -> list[dict]:
     preset = "quick" if args.quick else "default"
-    rows = []
+    jobs, labels = [], []
     for scene in args.scenes:
-        lights = scene_lights(scene)
+        lights = scene_lights(scene)  # also synthesises the dataset once, before any fit
         runs = quick_sweep() if args.quick else \
             (full_sweep() if scene == args.scenes[0] else small_sweep(lights))
         for knob, value, overrides in runs:
             # A "preset" row is that preset as it is; every other row changes one knob.
-            m = run_one(scene, value if knob == "preset" else preset, overrides,
-                        Path(args.out) / scene / f"{knob}={value}", lights)
-            if m is not None:
-                rows.append(row(scene, knob, value, m))
-                print(f"{scene} {knob}={value}: IoU {rows[-1]['volumetric_iou']:.3f} in "
-                      f"{rows[-1]['fit_s']:.1f} s", file=sys.stderr, flush=True)
-    return rows
+            jobs.append((scene, value if knob == "preset" else preset, overrides,
+                         Path(args.out) / scene / f"{knob}={value}", lights))
+            labels.append((scene, knob, value))
+    found = {}
+    for job, m in run_jobs(_fit_job, jobs, args.ray, args.ray_cpus):
+        if m is not None:
+            scene, knob, value = labels[jobs.index(job)]
+            found[(scene, knob, value)] = row(scene, knob, value, m)
+            print(f"{scene} {knob}={value}: IoU {found[(scene, knob, value)]['volumetric_iou']:.3f}"
+                  f" in {found[(scene, knob, value)]['fit_s']:.1f} s", file=sys.stderr, flush=True)
+    return [found[label] for label in labels if label in found]
 
 
 def anytime(args) -> list[dict]:
     """IoU against the ground truth at checkpoints within one fit per preset."""
     rows = []
     lights = scene_lights(args.scenes[0])
+    jobs = [(args.scenes[0], preset, {"eval_every": args.eval_every},
+             Path(args.out) / "anytime" / preset, lights) for preset in args.presets]
+    results = dict((job[1], m) for job, m in run_jobs(_fit_job, jobs, args.ray, args.ray_cpus))
     for preset in args.presets:
-        run = Path(args.out) / "anytime" / preset
-        m = run_one(args.scenes[0], preset, {"eval_every": args.eval_every}, run, lights)
+        run, m = Path(args.out) / "anytime" / preset, results[preset]
         if m is None:
             continue
         carve_s = m["time"]["carve_s"]
@@ -319,6 +333,7 @@ def main() -> int:
                         help="folder of the runs")
     parser.add_argument("--docs", default=None,
                         help="where the CSV and PNG go (default docs/, with --quick OUT)")
+    add_ray_argument(parser)
     args = parser.parse_args()
     if getattr(args, "out", None):
         args.out = str(Path(args.out).resolve())

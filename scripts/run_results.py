@@ -8,12 +8,16 @@
 Each scene runs as ``shadowcarve fit scenes/NAME.xml --out runs/results-PRESET/NAME``
 in its own process (so wall time and peak memory are its own); the table is
 printed as Markdown and the raw metrics are written to
-``runs/results-PRESET/summary.json``.
+``runs/results-PRESET/summary.json``. A scene whose run folder already holds a
+finished fit made with the same preset and config is not fitted again, so an
+interrupted run resumes where it stopped. ``--ray auto`` (or a cluster's address)
+runs the fits as Ray tasks (``shadowcarve.sweep``).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -23,6 +27,9 @@ from pathlib import Path
 
 #: Scene and data paths are the repository's, whatever the working directory.
 ROOT = Path(__file__).resolve().parent.parent
+
+from shadowcarve.errors import ShadowcarveError  # noqa: E402
+from shadowcarve.sweep import add_ray_argument, run_jobs  # noqa: E402
 
 SCENES = ["bunny", "bunny_lights8", "cuboid", "chair", "vase", "eccv", "bunny_onecam",
           "bunny_sun", "bunny_photo", "torus"]
@@ -34,37 +41,57 @@ def main() -> int:
     parser.add_argument("--scenes", nargs="+", default=SCENES)
     parser.add_argument("--out", default=None, help="folder of the runs (default runs/results-PRESET)")
     parser.add_argument("--config", default=None, help="a TOML file passed to every fit (--config)")
+    add_ray_argument(parser)
     args = parser.parse_args()
     if getattr(args, "out", None):
         args.out = str(Path(args.out).resolve())
     if getattr(args, "config", None):
         args.config = str(Path(args.config).resolve())
     os.chdir(ROOT)
-    out = Path(args.out or f"runs/results-{args.preset}")
-    summary = {}
+    out = Path(args.out or f"runs/results-{args.preset}").resolve()
     missing = [n for n in args.scenes if not (ROOT / "scenes" / f"{n}.xml").is_file()]
     if missing:
         print(f"run_results.py: no scene scenes/{missing[0]}.xml", file=sys.stderr)
         return 2
-    for name in args.scenes:
-        run = out / name
-        start = time.perf_counter()
-        command = [sys.executable, "-m", "shadowcarve", "fit", f"scenes/{name}.xml",
-                   "--preset", args.preset, "--out", str(run)]
-        if args.config:
-            command += ["--config", args.config]
-        done = subprocess.run(command, capture_output=True, text=True, check=False)
-        if done.returncode != 0:
-            print(f"{name}: failed: {done.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
-            continue
-        metrics = json.loads((run / "metrics.json").read_text())
-        metrics["process_s"] = time.perf_counter() - start
-        summary[name] = metrics
-        print(f"{name}: done in {metrics['time']['total_s']:.0f} s", file=sys.stderr, flush=True)
+    job = functools.partial(run_scene, preset=args.preset, out=out, config=args.config)
+    found = {}
+    try:
+        for name, metrics in run_jobs(job, args.scenes, args.ray, args.ray_cpus):
+            if metrics is not None:
+                found[name] = metrics
+                print(f"{name}: done in {metrics['time']['total_s']:.0f} s", file=sys.stderr,
+                      flush=True)
+    except ShadowcarveError as exc:
+        print(f"run_results.py: {exc}", file=sys.stderr)
+        return 2
+    summary = {name: found[name] for name in args.scenes if name in found}
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     print(table(summary))
-    return 0
+    return 0 if len(summary) == len(args.scenes) else 1
+
+
+def run_scene(name: str, preset: str, out: Path, config: str | None) -> dict | None:
+    """Fit ``scenes/NAME.xml`` into ``out/NAME`` (or read the finished run made the same way)."""
+    run = out / name
+    stamp, done = run / "results_stamp.json", run / "metrics.json"
+    want = {"preset": preset, "config": Path(config).read_text() if config else None}
+    if done.is_file() and stamp.is_file() and json.loads(stamp.read_text()) == want:
+        return json.loads(done.read_text())
+    start = time.perf_counter()
+    command = [sys.executable, "-m", "shadowcarve", "fit", f"scenes/{name}.xml",
+               "--preset", preset, "--out", str(run)]
+    if config:
+        command += ["--config", config]
+    proc = subprocess.run(command, capture_output=True, text=True, check=False, cwd=ROOT)
+    if proc.returncode != 0:
+        print(f"{name}: failed: {proc.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
+        return None
+    metrics = json.loads(done.read_text())
+    metrics["process_s"] = time.perf_counter() - start
+    done.write_text(json.dumps(metrics, indent=1))
+    stamp.write_text(json.dumps(want))
+    return metrics
 
 
 def table(summary: dict) -> str:

@@ -17,6 +17,7 @@ directory.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import subprocess
 import sys
@@ -26,7 +27,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from shadowcarve.errors import ShadowcarveError  # noqa: E402
 from shadowcarve.scene.suite import SEVERAL, suite, write_suite_scene  # noqa: E402
+from shadowcarve.sweep import add_ray_argument, run_jobs  # noqa: E402
 
 KEYS = ("volumetric_iou", "chamfer", "fscore", "mask_iou")
 
@@ -113,21 +116,27 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=None, help="runs folder (default runs/validation-PRESET)")
     parser.add_argument("--write", default=None, help="also write the tables to this Markdown file")
     parser.add_argument("extra", nargs="*", help="after --: more flags for every fit")
+    add_ray_argument(parser)
     args = parser.parse_args(argv)
     entries = [e for e in suite(args.seed, tuple(args.lights))
                if args.only is None or e.shape in args.only]
     if not entries:
         print(f"validate.py: no suite entry matches --only {args.only}", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else ROOT / "runs" / f"validation-{args.preset}"
-    rows = []
-    for entry in entries:
-        metrics = run_entry(entry, args.preset, out, args.extra)
-        if metrics is not None:
-            rows.append((entry, metrics))
-            f = metrics.get("fit", metrics["carve"])
-            print(f"{entry.name}: IoU {f['volumetric_iou']:.3f} in "
-                  f"{metrics['time']['total_s']:.0f} s", file=sys.stderr, flush=True)
+    out = Path(args.out).resolve() if args.out else ROOT / "runs" / f"validation-{args.preset}"
+    job = functools.partial(run_entry, preset=args.preset, out=out, extra=args.extra)
+    found = {}
+    try:
+        for entry, metrics in run_jobs(job, entries, args.ray, args.ray_cpus):
+            if metrics is not None:
+                found[entry] = metrics
+                f = metrics.get("fit", metrics["carve"])
+                print(f"{entry.name}: IoU {f['volumetric_iou']:.3f} in "
+                      f"{metrics['time']['total_s']:.0f} s", file=sys.stderr, flush=True)
+    except ShadowcarveError as exc:
+        print(f"validate.py: {exc}", file=sys.stderr)
+        return 2
+    rows = [(entry, found[entry]) for entry in entries if entry in found]
     text = f"{summary(rows)}\n\n{table(rows)}\n"
     print(text)
     if args.write:

@@ -139,6 +139,12 @@ def cmd_fit(args: argparse.Namespace) -> int:
     summary = metrics.get("fit", metrics["carve"])
     shown = ", ".join(f"{k} {format_metric(v)}" for k, v in summary.items())
     print(f"wrote {out}/report.md in {metrics['time']['total_s']:.1f} s: {shown}")
+    hull = metrics.get("hull", {})
+    if metrics["method"] == "fit" and hull.get("start") == "empty":
+        why = "it misses observed shadows" if not hull.get("trusted", True) else \
+            "with these cameras carving bounds too little of the box"
+        print(f"note: the fit started from empty space, not from the carved hull ({why}; "
+              "optim.start, docs/fit.md step 5)", file=sys.stderr)
     if metrics["bounds_from"] == "carve":
         print(f"note: the bounds were carved from the masks ({metrics['bounds']}); with few "
               "lights they are loose, which costs accuracy: give bounds if you know them "

@@ -36,7 +36,8 @@ def test_every_preset_runs(preset, tiny, tmp_path):
         assert (tmp_path / "run" / name).is_file(), name
     assert set(metrics["fit"]) >= {"mask_iou", "mesh_mask_iou", "pixel_error", "volumetric_iou",
                                    "chamfer", "fscore"}
-    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["method"] == "fit"
+    written = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert written["method"] == "fit" and written["hull"]["start"] == "hull"
 
 
 def test_carve_method_and_depth_test(tiny, tmp_path):
@@ -67,8 +68,10 @@ def test_sphere_is_recovered(tmp_path):
     assert metrics["fit"]["mask_iou"] > 0.8
 
 
-@pytest.mark.parametrize("area_step", [0.0, None])
-@pytest.mark.parametrize("cut", ["stage boundary", "mid-stage"])
+@pytest.mark.parametrize(("cut", "area_step"), [
+    ("stage boundary", 0.0), ("mid-stage", None),
+    pytest.param("stage boundary", None, marks=pytest.mark.slow),
+    pytest.param("mid-stage", 0.0, marks=pytest.mark.slow)])
 def test_resume_gives_the_same_result(tiny, tmp_path, area_step, cut):
     """A run interrupted (Ctrl-C) and resumed ends where an uninterrupted one does.
 
@@ -196,6 +199,10 @@ def test_cli_says_when_the_preset_is_for_several_lights(tiny, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "the dataset has 8 lights" in err and "data.min_image_size = 96" in err
     assert "model.supersample = 1" in err
+    # Six cameras: the start rule decides from the hull; the note says what it chose.
+    start = json.loads((tmp_path / "a" / "metrics.json").read_text())["hull"]["start"]
+    assert start in ("hull", "empty")
+    assert ("the fit started from empty space" in err) == (start == "empty")
     assert "min_image_size = 96" in (tmp_path / "a" / "config.toml").read_text()
     assert main(["fit", str(tiny), "--config", str(toml), "--out", str(tmp_path / "b")]) == 0
     assert "the dataset has" not in capsys.readouterr().err

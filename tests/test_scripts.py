@@ -102,32 +102,33 @@ def test_one_light_ambiguity_gives_the_same_masks(tmp_path):
     assert row["best_iou_on_both"] < 0.95
 
 
-def test_mesh_levels_recuts_a_fit(tmp_path):
-    """scripts/mesh_levels.py re-cuts a finished fit at the given levels, with GT metrics."""
+@pytest.fixture(scope="module")
+def sphere_run(tmp_path_factory):
+    """A quick fit of a small sphere dataset (no renders): its folder and metrics."""
     from shadowcarve.fitting.pipeline import run_fit
 
     from .test_fit import shrunk, sphere_dataset
 
-    data = sphere_dataset(tmp_path, views=8, size=16)
-    run_fit(data, tmp_path / "run", shrunk("quick"))
+    folder = tmp_path_factory.mktemp("sphere_run")
+    data = sphere_dataset(folder, views=8, size=16)
+    return folder / "run", run_fit(data, folder / "run", shrunk("quick"), renders=False)
+
+
+def test_mesh_levels_recuts_a_fit(sphere_run):
+    """scripts/mesh_levels.py re-cuts a finished fit at the given levels, with GT metrics."""
+    run, _ = sphere_run
     done = subprocess.run([sys.executable, "scripts/mesh_levels.py", "--optical-depths", "0.1,0.7",
-                           str(tmp_path / "run")], cwd=REPO, capture_output=True,
-                          text=True, check=False)
+                           str(run)], cwd=REPO, capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     line = done.stdout.strip().splitlines()[-1]
     assert line.startswith("run: 0.1: IoU ") and " | 0.7: IoU " in line
 
 
-def test_upsample_jump_evaluates_a_fit_and_its_upsampled_grid(tmp_path):
+def test_upsample_jump_evaluates_a_fit_and_its_upsampled_grid(sphere_run):
     """scripts/upsample_jump.py: one line per resolution, the fitted one first."""
-    from shadowcarve.fitting.pipeline import run_fit
-
-    from .test_fit import shrunk, sphere_dataset
-
-    data = sphere_dataset(tmp_path, views=8, size=16)
-    metrics = run_fit(data, tmp_path / "run", shrunk("quick"))
-    done = subprocess.run([sys.executable, "scripts/upsample_jump.py", str(tmp_path / "run"),
-                           "--res", "48"], cwd=REPO, capture_output=True, text=True, check=False)
+    run, metrics = sphere_run
+    done = subprocess.run([sys.executable, "scripts/upsample_jump.py", str(run), "--res", "48"],
+                          cwd=REPO, capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     lines = [json.loads(x) for x in done.stdout.strip().splitlines()]
     assert [x["res"] for x in lines] == [32, 48] and lines[0]["fitted_at"] == 32

@@ -17,6 +17,7 @@ from pathlib import Path
 import tomli_w
 
 from ..errors import ShadowcarveError
+from ..model.shadow import ShadowConfig
 from ..tomlfile import read_toml
 from .mesh import SURFACE_OPTICAL_DEPTH
 
@@ -71,7 +72,8 @@ class Stage:
     """Optimiser steps."""
     lr: float = field(metadata=_range(1e-9))
     """Adam learning rate (raw units), decayed by ``lr_decay`` over the stage."""
-    samples_per_voxel: float = field(default=2.0, metadata=_range(0.1, 64.0))
+    samples_per_voxel: float = field(default=ShadowConfig.samples_per_voxel,
+                                     metadata=_range(0.1, 64.0))
     """Camera and light samples per voxel length along a ray (training and evaluation)."""
 
 
@@ -129,10 +131,10 @@ class ModelConfig:
     of the linearly upsampled raw values (post-activation): sharper surfaces for the
     same parameters. Samples per coarse voxel, the shadow bias and the light map's
     resolution stay as they are at 1."""
-    shadow_bias_voxels: float = field(default=4.0, metadata=_range(0.0, 64.0))
+    shadow_bias_voxels: float = field(default=ShadowConfig.shadow_bias_voxels,
+                                      metadata=_range(0.0, 64.0))
     """Transmittance test: light path skipped next to a camera sample, in voxels of the
-    fit's grid. A short bias lets a lit face shadow itself through its own density
-    ramp, which erodes lit faces as the fit goes on."""
+    fit's grid (``model.shadow.ShadowConfig``, whose default this is)."""
 
 
 @dataclass(frozen=True)
@@ -217,8 +219,6 @@ def shadow_config(cfg: FitConfig, samples_per_voxel: float | None = None):
     the samples per world length, the shadow bias's world length and the light map's
     rays the same.
     """
-    from ..model.shadow import ShadowConfig
-
     if samples_per_voxel is None:
         samples_per_voxel = cfg.stages[-1].samples_per_voxel if cfg.stages else \
             Stage.samples_per_voxel

@@ -101,6 +101,61 @@ class Metrics:
     def to_json(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if v is not None}
 
+    @classmethod
+    def from_json(cls, data: dict) -> "Metrics":
+        return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
+
+
+@dataclass
+class RunMetrics:
+    """What ``metrics.json`` records about a run (:func:`~shadowcarve.fitting.pipeline.evaluate`)."""
+
+    dataset: str
+    """The dataset folder (absolute)."""
+    method: str
+    """``fit`` or ``carve``."""
+    bounds: list
+    """The reconstruction box, ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]``."""
+    bounds_from: str
+    """Where the box came from: ``config``, ``dataset`` or ``carve``."""
+    image_width: int
+    """Working image width, pixels."""
+    smooth_pairs: int
+    """Taubin smoothing pairs applied to both meshes."""
+    carve: Metrics
+    """The carving baseline's numbers."""
+    density_level: float
+    """Extinction at which the mesh is cut (0.5 of the hull's occupancy for carving)."""
+    fit: Metrics | None = None
+    """The result's numbers (None for ``method = "carve"``)."""
+    surface_optical_depth: float | None = None
+    """``mesh.surface_optical_depth`` the level was derived from."""
+    prune: dict | None = None
+    """What evidence pruning removed (``evidence.PruneReport``), with ``before`` numbers."""
+    hull: dict | None = None
+    """``shadow_recall`` of the carved hull, whether the fit ``trusted`` it and where the
+    fit started (``start``: ``hull`` or ``empty``, what ``optim.start = "auto"`` chose)."""
+    view: dict | None = None
+    """Depth and normal errors from a ground-truth view (``view_metrics``), per mesh."""
+    undetermined: dict | None = None
+    """How much of the open space the result leaves empty (``evidence.undetermined``)."""
+    input: str | None = None
+    """The scene file or dataset folder the run was started from."""
+    time: dict | None = None
+    """``total_s``, ``carve_s`` and ``stages_s``."""
+    peak_memory_mb: float | None = None
+    """Peak resident memory of the process."""
+
+    def to_json(self) -> dict:
+        out = {}
+        for key in ("input", *self.__dataclass_fields__):
+            value = getattr(self, key)
+            if isinstance(value, Metrics):
+                value = value.to_json()
+            if value is not None:
+                out[key] = value
+        return out
+
 
 def evaluation_samples(cfg: FitConfig) -> float:
     """Samples per voxel the evaluation marches with: the last stage's (what the fit

@@ -11,7 +11,7 @@ from ..files import write_atomic
 from ..scene.meshes import write_mesh_atomic
 from . import report
 from .config import save_toml
-from .evaluate import predict_frame
+from .evaluate import RunMetrics, predict_frame
 from .evidence import undetermined
 
 
@@ -22,7 +22,7 @@ def write_history(path: Path, trainer) -> None:
     write_atomic(path, "\n".join(lines) + "\n")
 
 
-def write_run(state, metrics: dict, out, renders: bool = True) -> None:
+def write_run(state, metrics: RunMetrics, out, renders: bool = True) -> None:
     """Everything a finished fit leaves in ``out``.
 
     ``mesh.ply`` and ``carve_mesh.ply``, ``density.npz`` (raw values, extinction, the mesh's
@@ -37,7 +37,7 @@ def write_run(state, metrics: dict, out, renders: bool = True) -> None:
     write_mesh_atomic(state.carve_mesh, out / "carve_mesh.ply")
     np.savez(out / "density.npz", sigma=state.grid.sigma_numpy(), raw=np.asarray(state.grid.raw),
              bounds=np.asarray(state.bounds.to_json()), resolution=state.grid.res,
-             density_level=metrics["density_level"],
+             density_level=metrics.density_level,
              supersample=state.cfg.model.supersample if fitted else 1)
     view = state.evaluator.view(state.grid) if fitted else state.grid
     view.write_vol(out / "density.vol")
@@ -47,8 +47,9 @@ def write_run(state, metrics: dict, out, renders: bool = True) -> None:
     images = []
     if renders:
         images = _figures(state, view, out)
-    write_atomic(out / "metrics.json", json.dumps(metrics, indent=1))
-    report.write_report(out / "report.md", metrics, (out / "config.toml").read_text(), images)
+    numbers = metrics.to_json()
+    write_atomic(out / "metrics.json", json.dumps(numbers, indent=1))
+    report.write_report(out / "report.md", numbers, (out / "config.toml").read_text(), images)
 
 
 def _figures(state, view, out: Path) -> list[str]:

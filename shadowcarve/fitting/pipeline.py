@@ -24,7 +24,7 @@ from ..errors import DatasetError
 from ..model.grid import DensityGrid
 from .carve import OPAQUE_PER_VOXEL, carve
 from .config import FitConfig, save_toml
-from .evaluate import Evaluator
+from .evaluate import Evaluator, Metrics, RunMetrics
 from .evidence import TrainingError, prune_unsupported, undetermined
 from .frames import FrameSet, load_frames
 from .mesh import extract
@@ -61,7 +61,8 @@ class FitState:
     prune: dict = field(default_factory=dict)
     """What evidence pruning removed (``fitting/evidence.py``)."""
     hull_check: dict = field(default_factory=dict)
-    """``shadow_recall`` of the carved hull and whether the fit ``trusted`` it."""
+    """``shadow_recall`` of the carved hull, whether the fit ``trusted`` it and where
+    ``optim.start`` made it ``start`` (``hull`` or ``empty``)."""
     times: dict = field(default_factory=dict)
     """``carve_s`` and ``stages_s``."""
 
@@ -155,6 +156,7 @@ def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
                       hull if state.hull_check["trusted"] else np.ones_like(hull),
                       evaluate=evaluator)
     trainer.hull_trusted = state.hull_check["trusted"]
+    state.hull_check["start"] = "hull" if trainer.starts_from_hull() else "empty"
     stamp = run_stamp(cfg, dataset) if out is not None else ""
     if resume and out is not None and (Path(out) / CHECKPOINT).is_file():
         trainer.load(Path(out) / CHECKPOINT, stamp)
@@ -197,31 +199,31 @@ def final_evaluation(trainer: Trainer) -> dict | None:
     return {k: v for k, v in last.items() if k not in ("stage", "step", "time")}
 
 
-def evaluate(state: FitState) -> dict:
+def evaluate(state: FitState) -> RunMetrics:
     """The numbers of a fit: the result's and the carving baseline's held-out mask and
     geometry metrics, what was pruned and how much the masks left open (``metrics.json``)."""
     ev, cfg = state.evaluator, state.cfg
-    out = {"dataset": str(Path(state.dataset.root).resolve()), "method": cfg.method,
-           "bounds": state.bounds.to_json(), "bounds_from": state.bounds_from,
-           "image_width": state.frames.intrinsics.w, "smooth_pairs": cfg.mesh.smooth_pairs,
-           "carve": ev.numbers(state.carve_grid, state.carve_mesh, fitted=False).to_json()}
+    out = RunMetrics(dataset=str(Path(state.dataset.root).resolve()), method=cfg.method,
+                     bounds=state.bounds.to_json(), bounds_from=state.bounds_from,
+                     image_width=state.frames.intrinsics.w, smooth_pairs=cfg.mesh.smooth_pairs,
+                     carve=ev.numbers(state.carve_grid, state.carve_mesh, fitted=False),
+                     density_level=0.5)
     if state.trainer is None:
-        out["density_level"] = 0.5
         return out
     reuse = final_evaluation(state.trainer) if not state.prune.get("removed") else None
-    out["fit"] = reuse if reuse is not None else ev.numbers(state.grid, state.mesh).to_json()
-    out["density_level"] = ev.level(state.grid)
-    out["surface_optical_depth"] = cfg.mesh.surface_optical_depth
-    if state.prune:
-        out["prune"] = state.prune
-    out["hull"] = state.hull_check
+    out.fit = Metrics.from_json(reuse) if reuse is not None else \
+        ev.numbers(state.grid, state.mesh)
+    out.density_level = ev.level(state.grid)
+    out.surface_optical_depth = cfg.mesh.surface_optical_depth
+    out.prune = state.prune or None
+    out.hull = state.hull_check
     if state.dataset.view_gt is not None:
         from .view_metrics import view_metrics
 
-        out["view"] = view_metrics(state.dataset, {"fit": state.mesh, "carve": state.carve_mesh,
-                                                   "flat floor": None})
-    out["undetermined"] = undetermined(state.open_space,
-                                       ev.view(state.grid).sigma_numpy() >= out["density_level"])
+        out.view = view_metrics(state.dataset, {"fit": state.mesh, "carve": state.carve_mesh,
+                                                "flat floor": None})
+    out.undetermined = undetermined(state.open_space,
+                                    ev.view(state.grid).sigma_numpy() >= out.density_level)
     return out
 
 
@@ -240,8 +242,9 @@ def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("d
         save_toml(cfg, out / "config.toml")
     root = resolve_dataset(Path(source), Path(data_root))
     state = fit(load_dataset(root), cfg, out, resume, on_stage, on_step)
-    metrics = {"input": str(source), **evaluate(state)}
-    metrics["time"] = {"total_s": time.perf_counter() - start, **state.times}
-    metrics["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    metrics = evaluate(state)
+    metrics.input = str(source)
+    metrics.time = {"total_s": time.perf_counter() - start, **state.times}
+    metrics.peak_memory_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     write_run(state, metrics, out, renders=renders)
-    return metrics
+    return metrics.to_json()

@@ -59,11 +59,12 @@ class ShadowConfig:
     """Depth test: soft-step width, as a fraction of the box diagonal."""
     epsilon: float = 0.0
     """Depth test: soft-step offset, as a fraction of the box diagonal."""
-    shadow_bias_voxels: float = 2.0
+    shadow_bias_voxels: float = 4.0
     """Transmittance test: length of the light path next to a camera sample that is
     skipped, in voxels. Without it a lit surface shadows itself: for a dense
     half-space seen and lit at equal angles, the composited visibility is 1/2 at
-    any density."""
+    any density; a short bias lets a lit face shadow itself through its own density
+    ramp, which erodes lit faces as a fit goes on."""
 
     def __post_init__(self):
         if self.test not in SHADOW_TESTS:
