@@ -18,12 +18,17 @@ from shadowcarve.fitting.pipeline import run_fit
 from .conftest import sphere_dataset
 
 
+#: Scoring against the ground truth on fewer points: a barely fitted mesh far from the
+#: ground truth makes the Chamfer queries slow, and the tests need only its order.
+SMALL_SCORE = {"surface_samples": 5000, "iou_lattice": 48}
+
+
 def shrunk(preset):
     """A preset with every stage cut to 2 iterations and small images."""
     base = PRESETS[preset]
     stages = [dict(s.__dict__, iterations=2) for s in base.stages]
     return merge(base, {"stages": stages, "data": {"image_size": 16},
-                        "optim": {"start": "hull"},
+                        "optim": {"start": "hull"}, "score": SMALL_SCORE,
                         "carve": {"resolution": 16, "iterations": 2}}, preset)
 
 
@@ -61,7 +66,7 @@ def test_sphere_is_recovered(tmp_path):
     stages = [{"resolution": 16, "sigma_px": 2.0, "iterations": 80, "lr": 0.3},
               {"resolution": 32, "sigma_px": 1.0, "iterations": 80, "lr": 0.2}]
     cfg = merge(PRESETS["quick"], {"data": {"image_size": 32}, "carve": {"resolution": 32},
-                                   "stages": stages}, "test")
+                                   "score": SMALL_SCORE, "stages": stages}, "test")
     metrics = run_fit(data, tmp_path / "run", cfg, renders=False)
     assert metrics["fit"]["volumetric_iou"] >= 0.9
     assert metrics["fit"]["volumetric_iou"] > metrics["carve"]["volumetric_iou"]
@@ -192,7 +197,8 @@ def test_presets_for_several_lights(tmp_path):
 
 def test_cli_says_when_the_preset_is_for_several_lights(tiny, tmp_path, capsys):
     toml = tmp_path / "small.toml"
-    toml.write_text("[carve]\nresolution = 16\n[[stages]]\nresolution = 8\nsigma_px = 1.0\n"
+    toml.write_text("[carve]\nresolution = 16\n[score]\nsurface_samples = 5000\n"
+                    "iou_lattice = 48\n[[stages]]\nresolution = 8\nsigma_px = 1.0\n"
                     "iterations = 2\nlr = 0.2\n")
     several = sphere_dataset(tmp_path / "ring", views=6, size=16)
     assert main(["fit", str(several), "--config", str(toml), "--out", str(tmp_path / "a")]) == 0

@@ -178,7 +178,8 @@ CONFIG_KEYS = {"": ["method", "shadow_test", "seed", "bounds", "bounds_from", "e
                "reg": ["tv", "area_step", "hull", "silhouette"],
                "model": ["supersample", "shadow_bias_voxels"],
                "mesh": ["surface_optical_depth", "smooth_pairs"],
-               "evidence": ["prune", "min_pixels_per_frame"]}
+               "evidence": ["prune", "min_pixels_per_frame"],
+               "score": ["surface_samples", "iou_lattice"]}
 
 
 def check_config(template, capsys, data) -> None:

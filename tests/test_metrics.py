@@ -5,7 +5,8 @@ import pytest
 import trimesh
 
 from shadowcarve.fitting.frames import chosen_cameras
-from shadowcarve.fitting.metrics import GroundTruth, geometry, inside_mesh
+from shadowcarve.fitting.metrics import (GroundTruth, geometry, inside_lattice, inside_mesh,
+                                         lattice, lattice_axes)
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +34,47 @@ def test_inside_mesh_counts_crossings(variant):
     box = trimesh.creation.box(extents=(2, 2, 2))
     pts = np.array([[0, 0, 0], [0.9, -0.9, 0.5], [1.1, 0, 0], [0, 0, -3]])
     assert inside_mesh(box, pts).tolist() == [True, True, False, False]
+
+
+def winding_number(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """The generalised winding number (sum of the triangles' signed solid angles / 4 pi,
+    Van Oosterom and Strackee): 1 inside a closed, consistently oriented mesh, 0 outside,
+    exactly, with no rays to miss a crossing. Slow: (points x faces) work."""
+    tri = mesh.vertices[mesh.faces]
+    out = np.zeros(len(points))
+    for lo in range(0, len(points), 512):
+        r = tri[None] - points[lo:lo + 512, None, None, :]  # (p, f, 3, 3)
+        a, b, c = r[..., 0, :], r[..., 1, :], r[..., 2, :]
+        la, lb, lc = (np.linalg.norm(v, axis=-1) for v in (a, b, c))
+        det = np.einsum("pfi,pfi->pf", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("pfi,pfi->pf", a, b) * lc
+               + np.einsum("pfi,pfi->pf", b, c) * la + np.einsum("pfi,pfi->pf", c, a) * lb)
+        out[lo:lo + 512] = 2.0 * np.arctan2(det, den).sum(-1) / (4.0 * np.pi)
+    return out
+
+
+def _noisy_sphere():
+    """A closed sphere with vertex noise of half an edge: folds where rays can slip."""
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
+    mesh.vertices += np.random.default_rng(3).normal(0.0, 0.03, mesh.vertices.shape)
+    return mesh
+
+
+@pytest.mark.parametrize("make", [
+    lambda: trimesh.creation.box(extents=(1.0, 0.5, 2.0)),  # faces along the lattice's lines
+    lambda: trimesh.creation.torus(0.5, 0.2), _noisy_sphere])
+def test_lattice_inside_test_agrees_with_the_winding_number(variant, make):
+    """The fast path (one ray per lattice line, ``inside_lattice``) against the exact,
+    obvious one (the winding number at every point; |w| = 1 inside a fold, like parity),
+    and no worse than one ray per point (``inside_mesh``): a few points next to the noisy
+    sphere's folds may differ, out of 13,824."""
+    mesh = make()
+    points = lattice(mesh, 24)
+    truth = np.abs(winding_number(mesh, points)) > 0.5
+    fast = inside_lattice(mesh, lattice_axes(mesh, 24))
+    assert fast.shape == truth.shape and 0.05 < truth.mean() < 0.95
+    wrong = np.count_nonzero(fast != truth)
+    assert wrong <= 4 and wrong <= np.count_nonzero(inside_mesh(mesh, points) != truth)
 
 
 def test_chosen_cameras_spreads_evenly_and_keeps_all_when_asked():

@@ -19,7 +19,8 @@ SMALL = {"quick": "[[stages]]\nresolution = 8\nsigma_px = 2.0\niterations = 40\n
                   "[[stages]]\nresolution = 12\nsigma_px = 1.0\niterations = 300\nlr = 0.2\n",
          "default": "[[stages]]\nresolution = 8\nsigma_px = 2.0\niterations = 40\nlr = 0.3\n"
                     "[[stages]]\nresolution = 16\nsigma_px = 1.0\niterations = 300\nlr = 0.2\n"}
-COMMON = "[reg]\narea_step = 0.0\n[carve]\nresolution = 16\niterations = 2\n"
+COMMON = ("[reg]\narea_step = 0.0\n[carve]\nresolution = 16\niterations = 2\n"
+          "[score]\nsurface_samples = 5000\niou_lattice = 48\n")
 
 
 def _fit(tiny, out, preset, toml, resume=False):

@@ -17,7 +17,7 @@ from .conftest import REPO
 ray = pytest.importorskip("ray")  # a dev dependency: the CI has it
 
 TINY = ("[data]\nimage_size = 16\nmin_image_size = 16\n[carve]\nresolution = 12\n"
-        "iterations = 1\n[evidence]\nprune = false\n"
+        "iterations = 1\n[evidence]\nprune = false\n[score]\nsurface_samples = 5000\n"
         "[[stages]]\nresolution = 8\nsigma_px = 1.0\niterations = 2\nlr = 0.2\n")
 
 

@@ -20,6 +20,7 @@ from ..errors import ShadowcarveError
 from ..model.shadow import ShadowConfig
 from ..tomlfile import read_toml
 from .mesh import SURFACE_OPTICAL_DEPTH
+from .metrics import IOU_LATTICE, SURFACE_SAMPLES
 
 
 def _range(lo=None, hi=None, choices=None) -> dict:
@@ -162,6 +163,16 @@ class EvidenceConfig:
 
 
 @dataclass(frozen=True)
+class ScoreConfig:
+    """How a result is scored against a ground-truth mesh (``fitting/metrics.py``)."""
+
+    surface_samples: int = field(default=SURFACE_SAMPLES, metadata=_range(100))
+    """Points sampled on each surface for Chamfer distance and F-score."""
+    iou_lattice: int = field(default=IOU_LATTICE, metadata=_range(8, 512))
+    """Lattice points per axis over the ground truth's box (+ 10 %) for volumetric IoU."""
+
+
+@dataclass(frozen=True)
 class FitConfig:
     """Everything a fit needs."""
 
@@ -184,6 +195,7 @@ class FitConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     mesh: MeshConfig = field(default_factory=MeshConfig)
     evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
+    score: ScoreConfig = field(default_factory=ScoreConfig)
     stages: tuple[Stage, ...] = ()
     """The coarse-to-fine schedule."""
     eval_every: int = field(default=0, metadata=_range(0))

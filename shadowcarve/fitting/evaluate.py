@@ -178,7 +178,8 @@ class Evaluator:
                  gt: trimesh.Trimesh | None = None):
         self.dataset, self.frames, self.bounds, self.cfg = dataset, frames, bounds, cfg
         self.heldout = [int(i) for i in np.flatnonzero(frames.heldout)]
-        self.gt = GroundTruth(gt) if gt is not None else None
+        self.gt = GroundTruth(gt, samples=cfg.score.surface_samples,
+                              lattice_n=cfg.score.iou_lattice) if gt is not None else None
         spv = evaluation_samples(cfg)
         fit_res = cfg.stages[-1].resolution if cfg.stages else cfg.carve.resolution
         # The same shadow bias in world length for the carved hull's coarser grid.

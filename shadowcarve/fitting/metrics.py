@@ -70,12 +70,64 @@ def inside_mesh(mesh: trimesh.Trimesh, points: np.ndarray, max_crossings: int = 
     return (np.asarray(count) % 2) == 1
 
 
-def lattice(gt: trimesh.Trimesh, n: int = IOU_LATTICE) -> np.ndarray:
-    """Regular lattice over the ground truth's box grown by 10 %, shape (n^3, 3)."""
+def lattice_axes(gt: trimesh.Trimesh, n: int = IOU_LATTICE) -> list[np.ndarray]:
+    """The x, y and z coordinates of a regular lattice over the ground truth's box grown by
+    10 %, ``n`` each."""
     lo, hi = gt.bounds
     pad = 0.1 * (hi - lo)
-    axes = [np.linspace(lo[i] - pad[i], hi[i] + pad[i], n) for i in range(3)]
-    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    return [np.linspace(lo[i] - pad[i], hi[i] + pad[i], n) for i in range(3)]
+
+
+def lattice(gt: trimesh.Trimesh, n: int = IOU_LATTICE) -> np.ndarray:
+    """The lattice of :func:`lattice_axes` as points, shape (n^3, 3), x slowest."""
+    return np.stack(np.meshgrid(*lattice_axes(gt, n), indexing="ij"), -1).reshape(-1, 3)
+
+
+def inside_lattice(mesh: trimesh.Trimesh, axes: list[np.ndarray],
+                   max_crossings: int = 64) -> np.ndarray:
+    """:func:`inside_mesh` for every point of a regular lattice, one ray per lattice line.
+
+    A ray along +x through each (y, z) line of the lattice records where it crosses the
+    mesh; a point is inside when an odd number of crossings lie before it. The lines are
+    moved off the lattice by a thousandth of a spacing in y and z so that no ray runs
+    exactly along an axis-aligned face or edge. Returns bool (nx * ny * nz,), in the order
+    of :func:`lattice` (x slowest).
+    """
+    import mitsuba as mi
+
+    x, y, z = (np.asarray(a, np.float64) for a in axes)
+    if len(mesh.faces) == 0:
+        return np.zeros(len(x) * len(y) * len(z), bool)
+    step = [float(a[1] - a[0]) if len(a) > 1 else 1.0 for a in (y, z)]
+    yy, zz = np.meshgrid(y + 1.0e-3 * np.sqrt(2.0) * step[0],
+                         z + 1.0e-3 * np.sqrt(3.0) * step[1], indexing="ij")
+    start = min(x[0], mesh.bounds[0][0]) - 1.0
+    origins = np.stack([np.full(yy.size, start), yy.ravel(), zz.ravel()], -1)
+    scene = mesh_scene(mesh)
+    ray = mi.Ray3f(point_array(origins), vector3(np.array([1.0, 0.0, 0.0])))
+    active = dr.full(mi.Bool, True, len(origins))
+    hits = []
+    for _ in range(max_crossings):
+        si = scene.ray_intersect(ray, active)
+        active &= si.is_valid()
+        hits.append(np.where(np.asarray(active), np.asarray(si.p.x, np.float64), np.inf))
+        ray = si.spawn_ray(ray.d)
+        if dr.none(active):
+            break
+    crossings = np.stack(hits, -1)  # (lines, crossings), inf after a line's last one
+    before = (crossings[:, None, :] < x[None, :, None]).sum(-1)  # (lines, nx)
+    inside = before % 2 == 1
+    # A line through a closed surface crosses it an even number of times; an odd count
+    # means a crossing was missed (two sheets closer than the ray offset, a fold), which
+    # would flip every point after it: those lines' points get a ray each instead.
+    odd = np.flatnonzero(np.isfinite(crossings).sum(-1) % 2 == 1)
+    if len(odd):
+        points = np.stack([np.repeat(x[None, :], len(odd), 0),
+                           np.repeat(yy.ravel()[odd, None], len(x), 1),
+                           np.repeat(zz.ravel()[odd, None], len(x), 1)], -1).reshape(-1, 3)
+        inside[odd] = inside_mesh(mesh, points, max_crossings).reshape(len(odd), len(x))
+    inside = inside.reshape(len(y), len(z), len(x))
+    return np.ascontiguousarray(inside.transpose(2, 0, 1)).ravel()
 
 
 @dataclass(frozen=True)
@@ -100,24 +152,31 @@ class GroundTruth:
     once (the anytime evaluation measures a fit many times against one ground truth).
     """
 
-    def __init__(self, mesh: trimesh.Trimesh, seed: int = 0):
+    def __init__(self, mesh: trimesh.Trimesh, seed: int = 0, samples: int = SURFACE_SAMPLES,
+                 lattice_n: int = IOU_LATTICE):
         self.mesh = mesh
-        self.points = lattice(mesh)
-        self.inside = inside_mesh(mesh, self.points)
+        self.axes = lattice_axes(mesh, lattice_n)
+        self.inside = inside_lattice(mesh, self.axes)
         self.diagonal = float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
-        self.samples = trimesh.sample.sample_surface(mesh, SURFACE_SAMPLES,
+        self.n_samples = int(samples)
+        self.samples = trimesh.sample.sample_surface(mesh, self.n_samples,
                                                      seed=np.random.default_rng(seed))[0]
         self.tree = cKDTree(self.samples)
+
+    @property
+    def points(self) -> np.ndarray:
+        """The lattice as points, (n^3, 3), in the order of ``inside``."""
+        return np.stack(np.meshgrid(*self.axes, indexing="ij"), -1).reshape(-1, 3)
 
 
 def geometry(mesh: trimesh.Trimesh, gt: GroundTruth, seed: int = 1) -> GeometryMetrics:
     """IoU, Chamfer and F-score of ``mesh`` against ``gt``."""
-    ours = inside_mesh(mesh, gt.points)
+    ours = inside_lattice(mesh, gt.axes)
     union = np.count_nonzero(ours | gt.inside)
     iou = np.count_nonzero(ours & gt.inside) / union if union else 0.0
     if len(mesh.faces) == 0:
         return GeometryMetrics(iou=float(iou), chamfer=float("inf"), fscore=0.0)
-    a = trimesh.sample.sample_surface(mesh, SURFACE_SAMPLES, seed=np.random.default_rng(seed))[0]
+    a = trimesh.sample.sample_surface(mesh, gt.n_samples, seed=np.random.default_rng(seed))[0]
     # Queries far from the sampled surface prune badly; both cores help.
     d_ab = gt.tree.query(a, workers=-1)[0]
     d_ba = cKDTree(a).query(gt.samples, workers=-1)[0]
