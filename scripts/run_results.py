@@ -20,16 +20,14 @@ import argparse
 import functools
 import json
 import os
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 #: Scene and data paths are the repository's, whatever the working directory.
 ROOT = Path(__file__).resolve().parent.parent
 
 from shadowcarve.errors import ShadowcarveError  # noqa: E402
-from shadowcarve.sweep import add_ray_argument, run_jobs  # noqa: E402
+from shadowcarve.sweep import add_ray_argument, fit_in_process, run_jobs  # noqa: E402
 
 SCENES = ["bunny", "bunny_lights8", "cuboid", "chair", "vase", "eccv", "bunny_onecam",
           "bunny_sun", "bunny_photo", "torus"]
@@ -73,25 +71,9 @@ def main() -> int:
 
 def run_scene(name: str, preset: str, out: Path, config: str | None) -> dict | None:
     """Fit ``scenes/NAME.xml`` into ``out/NAME`` (or read the finished run made the same way)."""
-    run = out / name
-    stamp, done = run / "results_stamp.json", run / "metrics.json"
+    argv = [f"scenes/{name}.xml", "--preset", preset] + (["--config", config] if config else [])
     want = {"preset": preset, "config": Path(config).read_text() if config else None}
-    if done.is_file() and stamp.is_file() and json.loads(stamp.read_text()) == want:
-        return json.loads(done.read_text())
-    start = time.perf_counter()
-    command = [sys.executable, "-m", "shadowcarve", "fit", f"scenes/{name}.xml",
-               "--preset", preset, "--out", str(run)]
-    if config:
-        command += ["--config", config]
-    proc = subprocess.run(command, capture_output=True, text=True, check=False, cwd=ROOT)
-    if proc.returncode != 0:
-        print(f"{name}: failed: {proc.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
-        return None
-    metrics = json.loads(done.read_text())
-    metrics["process_s"] = time.perf_counter() - start
-    done.write_text(json.dumps(metrics, indent=1))
-    stamp.write_text(json.dumps(want))
-    return metrics
+    return fit_in_process(argv, out / name, want, ROOT)
 
 
 def table(summary: dict) -> str:

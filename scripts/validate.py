@@ -18,10 +18,7 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -29,33 +26,16 @@ sys.path.insert(0, str(ROOT))
 
 from shadowcarve.errors import ShadowcarveError  # noqa: E402
 from shadowcarve.scene.suite import SEVERAL, suite, write_suite_scene  # noqa: E402
-from shadowcarve.sweep import add_ray_argument, run_jobs  # noqa: E402
+from shadowcarve.sweep import add_ray_argument, fit_in_process, run_jobs  # noqa: E402
 
 KEYS = ("volumetric_iou", "chamfer", "fscore", "mask_iou")
 
 
 def run_entry(entry, preset: str, out: Path, extra: list[str]) -> dict | None:
     """Fit one entry (or read its finished run); its metrics.json with ``process_s``."""
-    run = out / entry.name
-    done = run / "metrics.json"
-    stamp = run / "validate_stamp.json"
-    want = {"preset": preset, "extra": extra}
-    if done.is_file() and stamp.is_file() and json.loads(stamp.read_text()) == want:
-        return json.loads(done.read_text())
     scene = write_suite_scene(entry, ROOT / "data" / "validation" / "scenes")
-    start = time.perf_counter()
-    command = [sys.executable, "-m", "shadowcarve", "fit", str(scene), "--preset", preset,
-               "--out", str(run), *extra]
-    proc = subprocess.run(command, capture_output=True, text=True, check=False, cwd=ROOT)
-    if proc.returncode != 0:
-        last = proc.stderr.strip().splitlines()[-1:] or ["(no message)"]
-        print(f"{entry.name}: failed: {last[0]}", file=sys.stderr)
-        return None
-    metrics = json.loads(done.read_text())
-    metrics["process_s"] = time.perf_counter() - start
-    done.write_text(json.dumps(metrics, indent=1))
-    stamp.write_text(json.dumps(want))
-    return metrics
+    return fit_in_process([str(scene), "--preset", preset, *extra], out / entry.name,
+                          {"preset": preset, "extra": extra}, ROOT)
 
 
 def _fmt(value, key: str) -> str:

@@ -12,7 +12,12 @@ system). Ray is the optional extra ``shadowcarve[ray]``.
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
+import sys
+import time
 from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
 
 from .errors import ShadowcarveError
 
@@ -74,3 +79,29 @@ def run_jobs(fn: Callable, jobs: Iterable, ray: str | None = None,
     finally:
         if started:
             ray_module.shutdown()
+
+
+def fit_in_process(argv: list[str], run: Path, want: dict, cwd: Path) -> dict | None:
+    """``shadowcarve fit ARGV --out RUN`` in a process of its own (so its time and peak
+    memory are its own), or the finished run's metrics when ``run`` was already fitted
+    with the same ``want`` (recorded beside them in ``sweep_stamp.json``).
+
+    Returns the run's ``metrics.json`` with ``process_s`` added, or None (after one line
+    on stderr) when the fit failed.
+    """
+    run = Path(run)
+    done, stamp = run / "metrics.json", run / "sweep_stamp.json"
+    if done.is_file() and stamp.is_file() and json.loads(stamp.read_text()) == want:
+        return json.loads(done.read_text())
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "shadowcarve", "fit", *argv, "--out", str(run)],
+                          capture_output=True, text=True, check=False, cwd=cwd)
+    if proc.returncode != 0:
+        last = proc.stderr.strip().splitlines()[-1:] or ["(no message)"]
+        print(f"{run.name}: failed: {last[0]}", file=sys.stderr)
+        return None
+    metrics = json.loads(done.read_text())
+    metrics["process_s"] = time.perf_counter() - start
+    done.write_text(json.dumps(metrics, indent=1))
+    stamp.write_text(json.dumps(want))
+    return metrics
