@@ -37,10 +37,19 @@ def _neighbour_differences(values, res: int) -> list:
             for coord, stride in ((x, 1), (y, res), (z, res * res))]
 
 
-def total_variation(raw, res: int):
-    """Mean squared difference of ``raw`` (size res^3, [z, y, x]) between neighbours."""
+def total_variation(raw, res: int, floor=None):
+    """Mean squared difference of ``raw`` (size res^3, [z, y, x]) between neighbours.
+
+    With ``floor``, raw values below it count as ``floor``: all empty space is alike, so
+    the step from fitted density down to the frozen value outside the allowed region
+    (``trainer.EMPTY_RAW``) is not smoothed away. Counted in full, that step outweighs the
+    masks and erodes the hull from its boundary inward, most of all in flat and thin
+    objects, which are mostly boundary.
+    """
     import mitsuba as mi
 
+    if floor is not None:
+        raw = dr.maximum(raw, floor)
     total = mi.Float(0.0)
     for diff in _neighbour_differences(raw, res):
         total += dr.mean(dr.square(diff))

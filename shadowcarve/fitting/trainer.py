@@ -33,6 +33,9 @@ from .optim import Adam
 TILE = 8
 #: Raw value of space outside the allowed region (density ~1e-13 per voxel).
 EMPTY_RAW = -30.0
+#: Optical depth of one reference voxel below which density counts as empty space for
+#: the total variation (``regularizers.total_variation``'s floor).
+NEGLIGIBLE_DEPTH = 1e-4
 #: With few cameras the fit starts from the hull only when carving proved at least this
 #: much of the box empty (a hull that is most of the box bounds nothing).
 MAX_HULL_SHARE = 0.75
@@ -167,7 +170,9 @@ class Trainer:
         loss = mask_loss
         reg = self.cfg.reg
         if reg.tv > 0:
-            loss = loss + reg.tv * regularizers.total_variation(grid.raw, grid.res)
+            floor = float(grid.activation.raw_for(np.array(NEGLIGIBLE_DEPTH / grid.activation.h_ref)))
+            loss = loss + reg.tv * regularizers.total_variation(
+                grid.raw, grid.res, dr.opaque(mi.Float, floor))
         if self.objects is not None:
             seen = dr.gather(mi.Float, self.objects, tgt_idx)
             loss = loss + reg.silhouette * dr.mean(seen * dr.square(1.0 - pred.opacity))
