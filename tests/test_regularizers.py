@@ -75,3 +75,26 @@ def test_surface_area_step_descends_and_stays_in_the_allowed_region():
                                                regularizers.AREA_STEP_EPS)[0])
 
     assert area(grid.raw - step) < area(grid.raw)
+
+
+def test_total_variation_treats_everything_below_the_floor_as_one_empty_value(variant):
+    """A block of density next to the frozen outside (-30) costs what it costs next to
+    space at the floor: only differences above the floor are smoothed."""
+    import mitsuba as mi
+
+    res = 8
+    raw = np.full((res, res, res), -30.0, np.float32)
+    raw[2:6, 2:6, 2:6] = 5.0
+    at_floor = np.where(raw > -2.0, raw, -2.0).astype(np.float32)
+
+    def tv(values, floor=None):
+        return float(regularizers.total_variation(mi.Float(values.ravel()), res, floor)[0])
+
+    assert tv(raw, mi.Float(-2.0)) == pytest.approx(tv(at_floor), rel=1e-6)
+    assert tv(raw) > 10 * tv(raw, mi.Float(-2.0))  # unfloored, the cliff to -30 dominates
+    # The gradient with the floor: nothing flows into nodes below it.
+    x = mi.Float(raw.ravel())
+    dr.enable_grad(x)
+    dr.backward(regularizers.total_variation(x, res, mi.Float(-2.0)))
+    grad = np.asarray(dr.grad(x)).reshape(raw.shape)
+    assert np.all(grad[raw < -2.0] == 0) and np.any(grad[raw > 0] != 0)

@@ -170,7 +170,8 @@ class Trainer:
         loss = mask_loss
         reg = self.cfg.reg
         if reg.tv > 0:
-            floor = float(grid.activation.raw_for(np.array(NEGLIGIBLE_DEPTH / grid.activation.h_ref)))
+            act = grid.activation
+            floor = float(act.raw_for(np.array(NEGLIGIBLE_DEPTH / act.h_ref)))
             loss = loss + reg.tv * regularizers.total_variation(
                 grid.raw, grid.res, dr.opaque(mi.Float, floor))
         if self.objects is not None:
