@@ -93,6 +93,7 @@ class Trainer:
 
             self.objects = float_array(object_pixels(frames, lights, receivers, bounds, hull))
         self.history = History()
+        self._tv_floor = None  # tv_floor()
         self.hull_trusted = True
         """False when the carved hull missed observed shadows (``optim.start = "auto"``
         then starts from empty space)."""
@@ -152,6 +153,17 @@ class Trainer:
         frame = np.repeat(frame, tw * th)
         return fr.frame_camera[frame] * fr.n_pixels + pixel, frame * fr.n_pixels + pixel
 
+    def tv_floor(self, grid: DensityGrid):
+        """The raw value of negligible density (``NEGLIGIBLE_DEPTH``), made once per fit:
+        the activation, hence the floor, is the same at every stage."""
+        import mitsuba as mi
+
+        if self._tv_floor is None:
+            act = grid.activation
+            floor = float(act.raw_for(np.array(NEGLIGIBLE_DEPTH / act.h_ref)))
+            self._tv_floor = dr.opaque(mi.Float, floor)
+        return self._tv_floor
+
     def step(self, model: ShadowModel, targets, allowed, rng, light: int, lr: float) -> dict:
         import mitsuba as mi
 
@@ -170,10 +182,8 @@ class Trainer:
         loss = mask_loss
         reg = self.cfg.reg
         if reg.tv > 0:
-            act = grid.activation
-            floor = float(act.raw_for(np.array(NEGLIGIBLE_DEPTH / act.h_ref)))
-            loss = loss + reg.tv * regularizers.total_variation(
-                grid.raw, grid.res, dr.opaque(mi.Float, floor))
+            loss = loss + reg.tv * regularizers.total_variation(grid.raw, grid.res,
+                                                                self.tv_floor(grid))
         if self.objects is not None:
             seen = dr.gather(mi.Float, self.objects, tgt_idx)
             loss = loss + reg.silhouette * dr.mean(seen * dr.square(1.0 - pred.opacity))
