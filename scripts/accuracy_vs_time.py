@@ -24,7 +24,6 @@ import argparse
 import csv
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -34,7 +33,7 @@ ROOT = Path(__file__).resolve().parent.parent
 import tomli_w
 
 from shadowcarve.fitting.config import PRESETS, resolve, to_dict
-from shadowcarve.sweep import add_ray_argument, run_jobs
+from shadowcarve.sweep import add_ray_argument, fit_in_process, run_jobs
 
 
 def schedule(preset: str) -> list[tuple]:
@@ -156,19 +155,9 @@ def run_one(scene: str, preset: str, overrides: dict, run: Path, lights: int = 1
     config.write_text(tomli_w.dumps(overrides))
     # The stamp is the whole resolved configuration, as the fit will resolve it, so that
     # a run made before the package's defaults changed is not reused.
-    wanted = tomli_w.dumps(to_dict(resolve(preset, config, lights=lights)))
-    stamp, metrics_file = run / "sweep.toml", run / "metrics.json"
-    if stamp.is_file() and stamp.read_text() == wanted and metrics_file.is_file():
-        return json.loads(metrics_file.read_text())
-    metrics_file.unlink(missing_ok=True)
-    done = subprocess.run([sys.executable, "-m", "shadowcarve", "fit", f"scenes/{scene}.xml",
-                           "--preset", preset, "--config", str(config), "--out", str(run)],
-                          capture_output=True, text=True, check=False)
-    if done.returncode != 0:
-        print(f"{run}: failed: {done.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
-        return None
-    stamp.write_text(wanted)
-    return json.loads(metrics_file.read_text())
+    want = {"config": tomli_w.dumps(to_dict(resolve(preset, config, lights=lights)))}
+    return fit_in_process([f"scenes/{scene}.xml", "--preset", preset, "--config", str(config)],
+                          run, want, ROOT)
 
 
 def row(scene: str, knob: str, value: str, m: dict) -> dict:
