@@ -136,6 +136,12 @@ class ModelConfig:
                                       metadata=_range(0.0, 64.0))
     """Transmittance test: light path skipped next to a camera sample, in voxels of the
     fit's grid (``model.shadow.ShadowConfig``, whose default this is)."""
+    sparse: str = field(default="auto", metadata=_range(choices=("auto", "always", "never")))
+    """March only the cells that can hold density (``model/occupancy.py``): rays skip the
+    empty space before and after them, light rays also stop where they turn opaque, and
+    the packed grids and their gradients hold those cells only. The result is the dense
+    path's. ``auto``: where that pays (``fitting.trainer.sparse_pays``: large grids that
+    are mostly empty); ``always``; ``never`` (every cell, the reference)."""
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ from ..elements import Bounds, Light, Receiver
 from ..files import atomically
 from ..model.grid import DensityGrid
 from ..model.jit import float_array, point_array, uint_array, vector_array
+from ..model.occupancy import Occupancy
 from ..model.shadow import ShadowModel
 from . import regularizers
 from .config import FitConfig, Stage, shadow_config
@@ -39,6 +40,24 @@ NEGLIGIBLE_DEPTH = 1e-4
 #: With few cameras the fit starts from the hull only when carving proved at least this
 #: much of the box empty (a hull that is most of the box bounds nothing).
 MAX_HULL_SHARE = 0.75
+#: The sparse path's occupancy follows the density: it is rebuilt every this many steps
+#: from the nodes above the negligible density, grown by OCCUPANCY_BAND voxels so that
+#: density can spread into the space next to it before the next rebuild.
+OCCUPANCY_EVERY = 32
+OCCUPANCY_BAND = 2
+#: ``model.sparse = "auto"`` marches sparsely from this many marched nodes per axis and
+#: at most this share of occupied cells: below, the indirection costs about what it
+#: saves (docs/performance.md, "The sparse path").
+SPARSE_MIN_RES = 192
+SPARSE_MAX_SHARE = 0.6
+
+
+def sparse_pays(mode: str, res: int, share: float) -> bool:
+    """Whether a step on ``res`` marched nodes per axis with ``share`` of its cells
+    occupied takes the sparse path (``model.sparse``)."""
+    if mode == "auto":
+        return res >= SPARSE_MIN_RES and share <= SPARSE_MAX_SHARE
+    return mode == "always"
 
 
 @dataclass
@@ -59,6 +78,42 @@ def _resample(occupancy: np.ndarray, res: int) -> np.ndarray:
     """A boolean voxel grid ([z, y, x]) linearly resampled to ``res`` per axis, float."""
     return ndimage.zoom(occupancy.astype(np.float32), res / occupancy.shape[0], order=1,
                         grid_mode=True, mode="nearest")
+
+
+def marched_nonempty(raw: np.ndarray, floor: float, allowed: np.ndarray | None,
+                     factor: int) -> np.ndarray:
+    """The marched nodes whose density may be more than negligible before the next
+    rebuild of the occupancy.
+
+    Raw nodes count when they are allowed and within ``OCCUPANCY_BAND`` voxels of a node
+    above ``floor`` (all of them while none is). A marched node is the linear upsampling
+    of the raw nodes around it (``DensityGrid.marched``), so it counts where the same
+    upsampling of the counted raw nodes is non-zero.
+
+    Parameters
+    ----------
+    raw : numpy.ndarray, shape (R, R, R)
+        The fit's raw values, [z, y, x].
+    allowed : numpy.ndarray, shape (R, R, R), optional
+        The allowed region (non-zero inside).
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (R * factor,) * 3
+    """
+    import mitsuba as mi
+
+    dense = raw > floor
+    nonempty = ndimage.binary_dilation(dense, iterations=OCCUPANCY_BAND) if dense.any() \
+        else np.ones_like(dense)
+    if allowed is not None:
+        nonempty &= allowed > 0
+    if factor == 1:
+        return nonempty
+    res = raw.shape[0]
+    fine = dr.resample(mi.TensorXf(float_array(nonempty.astype(np.float32)), shape=(res,) * 3),
+                       (res * factor,) * 3, filter="linear")
+    return np.asarray(fine.array).reshape((res * factor,) * 3) > 0
 
 
 class Trainer:
@@ -98,6 +153,9 @@ class Trainer:
         """False when the carved hull missed observed shadows (``optim.start = "auto"``
         then starts from empty space)."""
         self.grid: DensityGrid | None = None
+        self.occupied_share = 1.0
+        """Share of the marched cells that can hold density, at the last rebuild of the
+        occupancy (1.0 without one)."""
         self.adam: Adam | None = None
         self.stages_done = 0
         # Smoothed target masks by sigma_px, made for all stages at once (targets_for).
@@ -112,6 +170,21 @@ class Trainer:
             return None
         dilated = ndimage.binary_dilation(self.hull, iterations=1)
         return (_resample(dilated, res) > 0.01).astype(np.float32)
+
+    def occupancy(self, allowed: np.ndarray | None, res: int) -> Occupancy | None:
+        """The cells of the marched grid that can hold density (:func:`marched_nonempty`),
+        or None where the step marches them all (``model.sparse``, :func:`sparse_pays`)."""
+        if self.cfg.model.sparse == "never" or self.grid is None:
+            return None
+        raw = np.asarray(self.grid.raw).reshape((res,) * 3)
+        nonempty = marched_nonempty(raw, float(self.tv_floor(self.grid)[0]), allowed,
+                                    self.cfg.model.supersample)
+        if nonempty.shape[0] < 2:
+            return None
+        occupancy = Occupancy.from_nodes(nonempty)
+        self.occupied_share = occupancy.share
+        return occupancy if sparse_pays(self.cfg.model.sparse, occupancy.res,
+                                        occupancy.share) else None
 
     def starts_from_hull(self) -> bool:
         """Whether the fit starts opaque inside the hull (``optim.start``)."""
@@ -164,7 +237,8 @@ class Trainer:
             self._tv_floor = dr.opaque(mi.Float, floor)
         return self._tv_floor
 
-    def step(self, model: ShadowModel, targets, allowed, rng, light: int, lr: float) -> dict:
+    def step(self, model: ShadowModel, targets, allowed, rng, light: int, lr: float,
+             occupancy: Occupancy | None = None) -> dict:
         import mitsuba as mi
 
         ray_idx, tgt_idx = self.batch(rng, light, self.cfg.optim.rays_per_batch)
@@ -176,7 +250,7 @@ class Trainer:
         grid = self.grid
         dr.enable_grad(grid.raw)
         view = grid.marched(self.cfg.model.supersample)
-        pred = model.predict(view, view.sigma(), light, origin, direction, jitter)
+        pred = model.predict(view, view.sigma(), light, origin, direction, jitter, occupancy)
         mask_loss = dr.mean(dr.square(pred.shadow - target))
         # Not `loss += ...`: that would change mask_loss too (the same Dr.Jit array).
         loss = mask_loss
@@ -221,14 +295,18 @@ class Trainer:
         if stage.sigma_px not in self._targets:  # this stage's and all later ones' at once
             self._targets = self.frames.targets_for(s.sigma_px for s in self.cfg.stages[k:])
         targets = float_array(self._targets[stage.sigma_px])
-        allowed = self.allowed(stage.resolution)
-        allowed = None if allowed is None else float_array(allowed)
+        allowed_nodes = self.allowed(stage.resolution)
+        occupancy = self.occupancy(allowed_nodes, stage.resolution)
+        allowed = None if allowed_nodes is None else float_array(allowed_nodes)
         if allowed is not None:  # space proved empty stays empty
             self.grid.raw = dr.select(allowed > 0, self.grid.raw, EMPTY_RAW)
         for i in range(stage.iterations):
+            if i % OCCUPANCY_EVERY == 0 and i > 0:
+                occupancy = self.occupancy(allowed_nodes, stage.resolution)
             lr = stage.lr * self.cfg.optim.lr_decay ** (i / max(stage.iterations, 1))
             light = self.train_lights[i % len(self.train_lights)]
-            record = self.step(model, targets, allowed, rng, light, lr)
+            record = self.step(model, targets, allowed, rng, light, lr, occupancy)
+            record["occupied"] = self.occupied_share
             record.update(stage=k, step=i, time=self.elapsed())
             self.history.steps.append(record)
             if on_step is not None:

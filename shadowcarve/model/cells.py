@@ -69,22 +69,29 @@ def interpolate(corners, frac):
     return dr.lerp(dr.lerp(c00, c01, frac.y), dr.lerp(c10, c11, frac.y), frac.z)
 
 
-def _cell_coords(res: int, channels: int):
+def _cell_coords(res: int, channels: int, occupancy=None):
+    """Per packed entry: the node it copies, its channel, and whether it is a real cell
+    (False for a sparse copy's empty slot 0)."""
     import mitsuba as mi
 
     cells = cells_per_axis(res)
-    idx = dr.arange(mi.UInt32, cells**3 * 8 * channels)
+    slots = cells**3 if occupancy is None else occupancy.slots
+    idx = dr.arange(mi.UInt32, slots * 8 * channels)
     channel = idx % channels
+    if occupancy is not None:  # the corners' nodes are tabulated
+        entry = idx // channels
+        return dr.gather(mi.UInt32, occupancy.corners, entry), channel, entry >= 8
     corner = (idx // channels) % 8
     cell = idx // (8 * channels)
+    real = mi.Bool(True)
     i, j, k = cell % cells, (cell // cells) % cells, cell // (cells * cells)
     dz, dy, dx = corner // 4, (corner // 2) % 2, corner % 2
     top = res - 1
     node = (dr.minimum(k + dz, top) * res + dr.minimum(j + dy, top)) * res + dr.minimum(i + dx, top)
-    return node, channel
+    return node, channel, real
 
 
-def pack(nodes: list, res: int):
+def pack(nodes: list, res: int, occupancy=None):
     """Corner-packed copy of one or more node grids (no AD).
 
     Parameters
@@ -92,26 +99,32 @@ def pack(nodes: list, res: int):
     nodes : list of mi.Float
         Each of size ``res**3``; with several, their values are interleaved
         per corner (``channels`` floats per corner).
+    occupancy : Occupancy, optional
+        Pack only its occupied cells, after an all-zero slot 0 (see
+        :mod:`shadowcarve.model.occupancy`); every cell by default.
 
     Returns
     -------
     mi.Float
-        Size ``cells**3 * 8 * len(nodes)``.
+        Size ``slots * 8 * len(nodes)``, with ``slots`` the cells (``cells**3``) or the
+        occupancy's slots.
     """
     import mitsuba as mi
 
-    node, channel = _cell_coords(res, len(nodes))
-    out = dr.gather(mi.Float, nodes[0], node)
+    node, channel, real = _cell_coords(res, len(nodes), occupancy)
+    out = dr.gather(mi.Float, nodes[0], node, real)
     for c in range(1, len(nodes)):
-        out = dr.select(channel == c, dr.gather(mi.Float, nodes[c], node), out)
+        out = dr.select(channel == c, dr.gather(mi.Float, nodes[c], node, real), out)
     return out
 
 
-def unpack_gradient(packed_grad, res: int, channels: int) -> list:
+def unpack_gradient(packed_grad, res: int, channels: int, occupancy=None) -> list:
     """Sum a corner-packed gradient back onto the node grid(s): the adjoint of :func:`pack`.
 
     Each node gathers from the (at most 8) cell corners that refer to it, so the
-    reduction is a coherent gather rather than a scatter with atomics.
+    reduction is a coherent gather rather than a scatter with atomics. With an
+    ``occupancy`` only occupied cells refer to nodes (the empty slot's gradient is
+    dropped, as :func:`pack` gives it no node).
 
     Returns
     -------
@@ -121,6 +134,8 @@ def unpack_gradient(packed_grad, res: int, channels: int) -> list:
     import mitsuba as mi
 
     cells = cells_per_axis(res)
+    if occupancy is not None:
+        return _unpack_sparse(packed_grad, res, channels, occupancy)
     if res == 1:  # one cell whose 8 corners are all node 0
         total = [dr.zeros(mi.Float, 1) for _ in range(channels)]
         for corner in range(8):
@@ -137,4 +152,28 @@ def unpack_gradient(packed_grad, res: int, channels: int) -> list:
         base = (cell * 8 + corner) * channels
         for c in range(channels):
             out[c] += dr.gather(mi.Float, packed_grad, base + c, valid)
+    return out
+
+
+def _unpack_sparse(packed_grad, res: int, channels: int, occupancy) -> list:
+    """:func:`unpack_gradient` of a sparse copy: only the occupancy's nodes can receive
+    gradient, so only they gather theirs (from the occupied cells around them)."""
+    import mitsuba as mi
+
+    cells = cells_per_axis(res)
+    idx = occupancy.nodes
+    x, y, z = mi.Int32(idx % res), mi.Int32((idx // res) % res), mi.Int32(idx // (res * res))
+    found = [dr.zeros(mi.Float, dr.width(idx)) for _ in range(channels)]
+    for corner, (dz, dy, dx) in enumerate(CORNERS):
+        ci, cj, ck = x - dx, y - dy, z - dz
+        valid = (ci >= 0) & (cj >= 0) & (ck >= 0) & (ci < cells) & (cj < cells) & (ck < cells)
+        slot = dr.gather(mi.UInt32, occupancy.slot, mi.UInt32((ck * cells + cj) * cells + ci),
+                         valid)
+        valid &= slot > 0
+        base = (slot * 8 + corner) * channels
+        for c in range(channels):
+            found[c] += dr.gather(mi.Float, packed_grad, base + c, valid)
+    out = [dr.zeros(mi.Float, res**3) for _ in range(channels)]
+    for c in range(channels):
+        dr.scatter(out[c], found[c], idx)
     return out

@@ -140,11 +140,12 @@ class DensityGrid:
         with dr.suspend_grad():
             return np.asarray(self.sigma(), np.float32).reshape((self.res,) * 3)
 
-    def node_positions(self):
-        """World positions of the nodes (mi.Point3f, [z, y, x] order)."""
+    def node_positions(self, index=None):
+        """World positions of the nodes (mi.Point3f, [z, y, x] order), or of the nodes
+        ``index`` (mi.UInt32) only."""
         import mitsuba as mi
 
-        idx = dr.arange(mi.UInt32, self.res**3)
+        idx = dr.arange(mi.UInt32, self.res**3) if index is None else index
         ijk = mi.Vector3f(mi.Float(idx % self.res), mi.Float((idx // self.res) % self.res),
                           mi.Float(idx // (self.res * self.res)))
         unit = (ijk + 0.5) / self.res

@@ -39,6 +39,7 @@ from .jit import (
     vector_array,
 )
 from .march import BLOCK
+from .occupancy import occupied_samples, slot_of
 from .rays import receiver_distance
 
 # Right and up vectors of the six cube faces, indexed by forward axis and sign.
@@ -180,6 +181,20 @@ def view_rays(view: LightView, bounds: Bounds, receivers=()) -> _ViewRays:
                      t_receiver=float_array(receiver_distance(origins, dirs, receivers)))
 
 
+#: Optical depth past which a light ray of the sparse path stops: what lies behind is
+#: lit by less than exp(-30) ~ 1e-13, which no mask can tell from nothing.
+OPAQUE_DEPTH = 30.0
+
+
+def occupied_range(rays: _ViewRays, view: LightView, res: int, occupancy):
+    """Per light ray of ``view``, the slices ``[first, stop)`` that can meet occupied
+    cells (:func:`shadowcarve.model.occupancy.occupied_samples`)."""
+    r0, r1 = view.r_range
+    step = (r1 - r0) / view.slices
+    return occupied_samples(rays.origin, rays.direction, opaque_float(r0 + 0.5 * step),
+                            opaque_float(step), opaque_uint(view.slices), res, occupancy)
+
+
 def stored_slices(view: LightView) -> int:
     """Optical depths stored per light ray: ``slices + 1`` rounded up to a block."""
     return ((view.slices + 1 + BLOCK - 1) // BLOCK) * BLOCK
@@ -193,10 +208,10 @@ class LightMarch(dr.CustomOp):
     ``dL/dsigma_i = dr_i * sum_{j>i} dL/dtau_j``.
     """
 
-    def eval(self, sigma, rays: _ViewRays, view: LightView, res: int):
+    def eval(self, sigma, rays: _ViewRays, view: LightView, res: int, occupancy=None):
         import mitsuba as mi
 
-        self.rays, self.view, self.res = rays, view, res
+        self.rays, self.view, self.res, self.occupancy = rays, view, res, occupancy
         n_rays, stored = dr.width(rays.t_in), stored_slices(view)
         self.blocks = stored // BLOCK
         # Per view, so opaque (not literals): one kernel serves every light. Made once here,
@@ -206,8 +221,7 @@ class LightMarch(dr.CustomOp):
         self.step, self.r_first = opaque_float(step), opaque_float(r0 + 0.5 * step)
         self.slices = opaque_uint(view.slices)
         blocks = opaque_uint(self.blocks)
-        packed = pack([sigma], res)
-        out = dr.empty(mi.Float, n_rays * stored)
+        packed = pack([sigma], res, occupancy)
         lane = dr.arange(mi.UInt32, n_rays)
 
         def body(k, tau):
@@ -216,14 +230,36 @@ class LightMarch(dr.CustomOp):
                 values.append(tau)
                 r, dt = self._sample(k * BLOCK + u)
                 cell, frac = locate(dr.fma(rays.direction, r, rays.origin), res)
-                corners = dr.gather(mi.ArrayXf, packed, cell, shape=(8, n_rays))
+                corners = dr.gather(mi.ArrayXf, packed, slot_of(cell, occupancy),
+                                    shape=(8, n_rays))
                 tau = dr.fma(interpolate(corners, frac), dt, tau)
             dr.scatter(out, mi.ArrayXf(values), lane * blocks + k)
             return k + 1, tau
 
-        dr.while_loop((mi.UInt32(0), dr.zeros(mi.Float, n_rays)), lambda k, tau: k < blocks,
-                      body, label="shadowcarve.lightmap.primal")
-        dr.eval(out)
+        tau0 = dr.zeros(mi.Float, n_rays)
+        if occupancy is None:  # every block of every ray
+            out = dr.empty(mi.Float, n_rays * stored)
+            dr.while_loop((mi.UInt32(0), tau0), lambda k, tau: k < blocks, body,
+                          label="shadowcarve.lightmap.primal")
+            dr.eval(out)
+            return out
+        # Only the blocks between where the ray meets occupied space and where it leaves
+        # it, or where it is opaque: before them tau is 0, after them its last value.
+        first, stop = occupied_range(rays, view, res, occupancy)
+        self.k_first = first // BLOCK
+        out = dr.zeros(mi.Float, n_rays * stored)
+        k_stop = dr.minimum((stop + BLOCK - 1) // BLOCK, blocks)
+        self.k_end, tau = dr.while_loop(
+            (mi.UInt32(self.k_first), tau0), lambda k, tau: (k < k_stop) & (tau < OPAQUE_DEPTH),
+            body, label="shadowcarve.lightmap.primal_sparse")
+
+        def rest(k, tau):  # the blocks after the march hold its last value
+            dr.scatter(out, mi.ArrayXf([tau] * BLOCK), lane * blocks + k)
+            return k + 1, tau
+
+        dr.while_loop((mi.UInt32(self.k_end), tau), lambda k, tau: k < blocks, rest,
+                      label="shadowcarve.lightmap.rest")
+        dr.eval(out, self.k_end)
         return out
 
     def _sample(self, j):
@@ -241,9 +277,12 @@ class LightMarch(dr.CustomOp):
         rays, res = self.rays, self.res
         n_rays = dr.width(rays.t_in)
         lane = dr.arange(mi.UInt32, n_rays)
-        total = dr.block_sum(grad_out, self.blocks * BLOCK)
+        stored = self.blocks * BLOCK
+        total = dr.block_sum(grad_out, stored)
         blocks = opaque_uint(self.blocks)
-        grad = dr.zeros(mi.Float, cells_per_axis(res) ** 3 * 8)
+        occupancy = self.occupancy
+        slots = cells_per_axis(res) ** 3 if occupancy is None else occupancy.slots
+        grad = dr.zeros(mi.Float, slots * 8)
 
         def body(k, prefix):
             g = dr.gather(mi.ArrayXf, grad_out, lane * blocks + k, shape=(BLOCK, n_rays))
@@ -253,13 +292,25 @@ class LightMarch(dr.CustomOp):
                 cell, frac = locate(dr.fma(rays.direction, r, rays.origin), res)
                 g_sigma = (total - prefix) * dt
                 dr.scatter_reduce(dr.ReduceOp.Add, grad,
-                                  mi.ArrayXf([g_sigma * w for w in corner_weights(frac)]), cell,
-                                  mode=dr.ReduceMode.Expand)
+                                  mi.ArrayXf([g_sigma * w for w in corner_weights(frac)]),
+                                  slot_of(cell, occupancy), mode=dr.ReduceMode.Expand)
             return k + 1, prefix
 
-        dr.while_loop((mi.UInt32(0), dr.zeros(mi.Float, n_rays)), lambda k, p: k < blocks, body,
-                      label="shadowcarve.lightmap.adjoint")
-        self.set_grad_in("sigma", unpack_gradient(grad, res, 1)[0])
+        if occupancy is None:
+            dr.while_loop((mi.UInt32(0), dr.zeros(mi.Float, n_rays)), lambda k, p: k < blocks,
+                          body, label="shadowcarve.lightmap.adjoint")
+        else:  # the primal's blocks; the entries before them sum into the prefix
+            def skipped(k, prefix):
+                g = dr.gather(mi.ArrayXf, grad_out, lane * blocks + k, shape=(BLOCK, n_rays))
+                return k + 1, prefix + sum(g[u] for u in range(BLOCK))
+
+            k_first, k_end = self.k_first, self.k_end
+            _, prefix = dr.while_loop((mi.UInt32(0), dr.zeros(mi.Float, n_rays)),
+                                      lambda k, p: k < k_first, skipped,
+                                      label="shadowcarve.lightmap.skipped")
+            dr.while_loop((mi.UInt32(self.k_first), prefix), lambda k, p: k < k_end, body,
+                          label="shadowcarve.lightmap.adjoint_sparse")
+        self.set_grad_in("sigma", unpack_gradient(grad, res, 1, occupancy)[0])
 
     def name(self):
         return "LightMarch"
@@ -287,13 +338,14 @@ class DeepShadowMap:
         self.textures: list = []
         self.tau: list = []
 
-    def build(self, sigma, grid_res: int) -> "DeepShadowMap":
-        """March every view through ``sigma`` (differentiable) and make the textures."""
+    def build(self, sigma, grid_res: int, occupancy=None) -> "DeepShadowMap":
+        """March every view through ``sigma`` (differentiable) and make the textures;
+        with an ``occupancy``, through its occupied cells only."""
         import mitsuba as mi
 
         self.tau, self.textures = [], []
         for view, rays in zip(self.views, self.rays):
-            tau = dr.custom(LightMarch, sigma, rays, view, grid_res)
+            tau = dr.custom(LightMarch, sigma, rays, view, grid_res, occupancy)
             tensor = mi.TensorXf(tau, shape=(view.res, view.res, stored_slices(view), 1))
             self.tau.append(tau)
             self.textures.append(mi.Texture3f(tensor, filter_mode=dr.FilterMode.Linear,

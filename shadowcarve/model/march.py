@@ -40,6 +40,7 @@ from .cells import (
     unpack_gradient,
 )
 from .jit import opaque_uint
+from .occupancy import occupied_samples, slot_of
 
 #: Samples per loop iteration (and per packet store).
 BLOCK = 8
@@ -70,6 +71,18 @@ class Segments:
         return dr.width(self.count)
 
 
+def occupied_part(seg: Segments, res: int, occupancy) -> Segments:
+    """The same segments without the samples before and after the occupied cells along
+    each ray (:func:`shadowcarve.model.occupancy.occupied_samples`); the samples kept
+    lie where they lay."""
+    first, stop = occupied_samples(seg.origin, seg.direction,
+                                   dr.fma(seg.jitter, seg.step, seg.t_start), seg.step,
+                                   seg.count, res, occupancy)
+    return Segments(origin=seg.origin, direction=seg.direction,
+                    t_start=dr.fma(type(seg.step)(first), seg.step, seg.t_start),
+                    step=seg.step, count=stop - first, jitter=seg.jitter)
+
+
 def _sample(seg: Segments, n, t):
     """Step length of sample ``n`` (0 past the segment's end)."""
     import mitsuba as mi
@@ -86,12 +99,13 @@ def _read(packed, cell, frac, res: int, channels: int):
     return [interpolate([v[c * channels + ch] for c in range(8)], frac) for ch in range(channels)]
 
 
-def primal(sigma, vis, seg: Segments, res: int, blocks: int, keep: bool):
+def primal(sigma, vis, seg: Segments, res: int, blocks: int, keep: bool, occupancy=None):
     """The forward march: ``(stores, (T_end, depth, visible))``.
 
     With ``keep`` it also writes, per sample, what the adjoint needs (``a_k``, and with
     ``vis`` ``b_k`` and ``w_k``); without, ``stores`` is None and nothing but the three
     outputs is written (evaluation: no memory traffic for an adjoint that never runs).
+    With an ``occupancy`` the march reads a packed copy of its occupied cells only.
     """
     import mitsuba as mi
 
@@ -100,7 +114,7 @@ def primal(sigma, vis, seg: Segments, res: int, blocks: int, keep: bool):
     if blocks == 0:  # no ray has a sample: nothing to trace (and no empty stores)
         return None, (dr.full(mi.Float, 1.0, n_rays), dr.zeros(mi.Float, n_rays),
                       dr.zeros(mi.Float, n_rays))
-    packed = pack([sigma] if vis is None else [sigma, vis], res)
+    packed = pack([sigma] if vis is None else [sigma, vis], res, occupancy)
     lane = dr.arange(mi.UInt32, n_rays)
     n_blocks = opaque_uint(blocks)  # depends on the box: not a literal
     n_stores = (1 + 2 * (channels - 1)) if keep else 0
@@ -111,7 +125,7 @@ def primal(sigma, vis, seg: Segments, res: int, blocks: int, keep: bool):
         for u in range(BLOCK):
             dt = _sample(seg, k * BLOCK + u, t)
             cell, frac = locate(dr.fma(seg.direction, t, seg.origin), res)
-            values = _read(packed, cell, frac, res, channels)
+            values = _read(packed, slot_of(cell, occupancy), frac, res, channels)
             decay = dr.exp2(values[0] * (dt * -1.4426950408889634))
             weight = trans * (1.0 - decay)
             trans = trans * decay
@@ -131,7 +145,9 @@ def primal(sigma, vis, seg: Segments, res: int, blocks: int, keep: bool):
     t0 = dr.fma(seg.jitter, seg.step, seg.t_start)
     state = (mi.UInt32(0), t0, dr.full(mi.Float, 1.0, n_rays), dr.zeros(mi.Float, n_rays),
              dr.zeros(mi.Float, n_rays))
-    _, _, trans, depth, visible = dr.while_loop(state, lambda k, *_: k < n_blocks, body,
+    # Each ray runs its own blocks only (a loop's lanes stop together at the slowest).
+    ray_blocks = (seg.count + (BLOCK - 1)) // BLOCK
+    _, _, trans, depth, visible = dr.while_loop(state, lambda k, *_: k < ray_blocks, body,
                                                 labels=("k", "t", "T", "D", "S"),
                                                 label="shadowcarve.march.primal")
     dr.eval(trans, depth, visible, stores)
@@ -144,10 +160,11 @@ class CameraMarch(dr.CustomOp):
     Use through :func:`march`.
     """
 
-    def eval(self, sigma, vis, seg: Segments, res: int, blocks: int):
-        self.seg, self.res, self.blocks = seg, res, blocks
+    def eval(self, sigma, vis, seg: Segments, res: int, blocks: int, occupancy=None):
+        self.seg, self.res, self.blocks, self.occupancy = seg, res, blocks, occupancy
         self.channels = 1 if vis is None else 2
-        self.stores, self.outputs = primal(sigma, vis, seg, res, blocks, keep=True)
+        self.stores, self.outputs = primal(sigma, vis, seg, res, blocks, keep=True,
+                                           occupancy=occupancy)
         return self.outputs
 
     def backward(self):
@@ -160,7 +177,9 @@ class CameraMarch(dr.CustomOp):
         seg, res, blocks, channels = self.seg, self.res, self.blocks, self.channels
         lane = dr.arange(mi.UInt32, seg.width())
         const = -g_depth * depth - g_vis * visible - g_trans * trans
-        grad = dr.zeros(mi.Float, cells_per_axis(res) ** 3 * 8 * channels)
+        occupancy = self.occupancy
+        slots = cells_per_axis(res) ** 3 if occupancy is None else occupancy.slots
+        grad = dr.zeros(mi.Float, slots * 8 * channels)
         n_blocks = opaque_uint(blocks)
 
         def body(k, t):
@@ -179,15 +198,16 @@ class CameraMarch(dr.CustomOp):
                     values = [g_sigma * w for w in weights]
                 else:
                     values = [x for w in weights for x in (g_sigma * w, g_v * w)]
-                dr.scatter_reduce(dr.ReduceOp.Add, grad, mi.ArrayXf(values), cell,
-                                  mode=dr.ReduceMode.Expand)
+                dr.scatter_reduce(dr.ReduceOp.Add, grad, mi.ArrayXf(values),
+                                  slot_of(cell, occupancy), mode=dr.ReduceMode.Expand)
                 t = t + seg.step
             return k + 1, t
 
         t0 = dr.fma(seg.jitter, seg.step, seg.t_start)
-        dr.while_loop((mi.UInt32(0), t0), lambda k, t: k < n_blocks, body,
+        ray_blocks = (seg.count + (BLOCK - 1)) // BLOCK
+        dr.while_loop((mi.UInt32(0), t0), lambda k, t: k < ray_blocks, body,
                       label="shadowcarve.march.adjoint")
-        grads = unpack_gradient(grad, res, channels)
+        grads = unpack_gradient(grad, res, channels, occupancy)
         self.set_grad_in("sigma", grads[0])
         if channels == 2:
             self.set_grad_in("vis", grads[1])
@@ -196,7 +216,8 @@ class CameraMarch(dr.CustomOp):
         return "CameraMarch"
 
 
-def march(sigma, seg: Segments, res: int, vis=None, max_count: int | None = None):
+def march(sigma, seg: Segments, res: int, vis=None, max_count: int | None = None,
+          occupancy=None):
     """March ray segments through a node grid (differentiable in ``sigma`` and ``vis``).
 
     Parameters
@@ -211,6 +232,9 @@ def march(sigma, seg: Segments, res: int, vis=None, max_count: int | None = None
         A second node field (e.g. light visibility) to composite: returns ``sum w_k V(x_k)``.
     max_count : int, optional
         Upper bound on ``seg.count`` (computed if omitted; costs a synchronisation).
+    occupancy : Occupancy, optional
+        The cells that can hold density (:mod:`shadowcarve.model.occupancy`); the others
+        count as empty and get no gradient. Every cell by default.
 
     Returns
     -------
@@ -221,5 +245,5 @@ def march(sigma, seg: Segments, res: int, vis=None, max_count: int | None = None
         max_count = int(dr.max(seg.count)[0]) if seg.width() else 0
     blocks = (max(int(max_count), 0) + BLOCK - 1) // BLOCK
     if not (dr.grad_enabled(sigma) or (vis is not None and dr.grad_enabled(vis))):
-        return primal(sigma, vis, seg, res, blocks, keep=False)[1]
-    return dr.custom(CameraMarch, sigma, vis, seg, res, blocks)
+        return primal(sigma, vis, seg, res, blocks, keep=False, occupancy=occupancy)[1]
+    return dr.custom(CameraMarch, sigma, vis, seg, res, blocks, occupancy)

@@ -39,7 +39,7 @@ from ..elements import Bounds, Light, Receiver
 from .grid import DensityGrid
 from .jit import point3, vector3
 from .lightmap import DeepShadowMap, stored_slices
-from .march import march
+from .march import march, occupied_part
 from .rays import box_interval, receiver_hit, segments
 
 SHADOW_TESTS = ("transmittance", "depth")
@@ -113,7 +113,7 @@ class ShadowModel:
         return self._maps[key]
 
     def predict(self, grid: DensityGrid, sigma, light_index: int, origin, direction,
-                jitter=0.5) -> Prediction:
+                jitter=0.5, occupancy=None) -> Prediction:
         """Differentiable prediction for world rays lit by light ``light_index``.
 
         Parameters
@@ -126,32 +126,51 @@ class ShadowModel:
             Camera rays (unit directions).
         jitter : mi.Float or float
             Sample offset in [0, 1): random while training, 0.5 for evaluation.
+        occupancy : Occupancy, optional
+            The cells of ``grid`` that can hold density; rays and light maps treat the
+            others as empty (:mod:`shadowcarve.model.occupancy`). Every cell by default.
         """
 
         t_recv, normal = receiver_hit(origin, direction, self.receivers)
         hit = dr.isfinite(t_recv)
         step = self.step_length(grid)
         seg = segments(origin, direction, self.bounds, t_recv, step, jitter)
+        if occupancy is not None:
+            seg = occupied_part(seg, grid.res, occupancy)
         # No segment inside the box is longer than its diagonal: a bound known on the
         # host, so the step needs no synchronisation (and can be frozen).
         max_count = int(np.ceil(self.diagonal / step)) + 1
-        smap = self.shadow_map(light_index, grid).build(sigma, grid.res)
+        smap = self.shadow_map(light_index, grid).build(sigma, grid.res, occupancy)
         x_recv = dr.fma(direction, dr.select(hit, t_recv, 0.0), origin)
         if self.config.test == "transmittance":
             bias = self.config.shadow_bias_voxels * grid.voxel_size
-            vis_nodes = smap.visibility(grid.node_positions(), bias)
+            vis_nodes = self._node_visibility(smap, grid, bias, occupancy)
             trans, depth, visible = march(sigma, seg, grid.res, vis=vis_nodes,
-                                          max_count=max_count)
+                                          max_count=max_count, occupancy=occupancy)
             v_recv = smap.visibility(x_recv) * self._facing(light_index, x_recv, normal, direction)
             shadow = (1.0 - trans) - visible + dr.select(hit, trans * (1.0 - v_recv), 0.0)
         else:
-            trans, depth, _ = march(sigma, seg, grid.res, max_count=max_count)
+            trans, depth, _ = march(sigma, seg, grid.res, max_count=max_count,
+                                    occupancy=occupancy)
             _, t_box = box_interval(origin, direction, self.bounds)
             t_far = dr.select(hit, t_recv, dr.maximum(t_box, 0.0))
             x_mean = dr.fma(direction, depth + trans * t_far, origin)
             shadow = self._depth_test(smap, x_mean) * (1.0 - dr.select(hit, 0.0, trans))
         depth_out = depth + trans * dr.select(hit, t_recv, 0.0)
         return Prediction(shadow=shadow, opacity=1.0 - trans, depth=depth_out)
+
+    @staticmethod
+    def _node_visibility(smap: DeepShadowMap, grid: DensityGrid, bias: float, occupancy):
+        """The light's visibility at the grid nodes; with an occupancy only at the corners
+        of its occupied cells (the rest is never read), zero elsewhere."""
+        import mitsuba as mi
+
+        if occupancy is None:
+            return smap.visibility(grid.node_positions(), bias)
+        vis = dr.zeros(mi.Float, grid.res**3)
+        dr.scatter(vis, smap.visibility(grid.node_positions(occupancy.nodes), bias),
+                   occupancy.nodes)
+        return vis
 
     def _facing(self, light_index: int, x, normal, view_dir):
         """1 where the receiver is lit from the camera's side of it, else 0."""

@@ -1,0 +1,169 @@
+"""Which cells of a marched grid can hold density: the sparse path's index.
+
+A fit freezes space that carving proved empty at a negligible density, so the cells
+all of whose corners lie there contribute nothing to any ray. An :class:`Occupancy`
+lists the other cells; the marchers then read and write a corner-packed copy of
+those cells only (:func:`shadowcarve.model.cells.pack` with an occupancy), plus
+one all-zero cell that every empty cell maps to. So the packed grids, their
+per-thread gradient copies and their reductions — most of a large step's time —
+cost in proportion to the occupied cells, not to the box.
+
+Index conventions are those of :mod:`shadowcarve.model.cells`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+from scipy import ndimage
+
+from .cells import CORNERS, cells_per_axis
+from .jit import float_array, uint_array
+
+#: Cells per side of a brick, the unit in which rays find where occupied space begins
+#: and ends along them (:func:`shadowcarve.model.lightmap.occupied_range`).
+BRICK = 4
+
+
+@dataclass
+class Occupancy:
+    """The occupied cells of a grid of ``res`` nodes per axis.
+
+    Build with :meth:`from_nodes`. Slot 0 of a packed copy is the empty cell;
+    occupied cell ``cells[s - 1]`` is slot ``s``.
+    """
+
+    res: int
+    """Nodes per axis of the grid it indexes."""
+    slot: object
+    """mi.UInt32, size ``cells_per_axis(res)**3``: each cell's packed slot (0: empty)."""
+    cells: object
+    """mi.UInt32, size ``n_cells``: the occupied cells' indices, by slot."""
+    nodes: object
+    """mi.UInt32: every node that is a corner of an occupied cell, ascending."""
+    corners: object
+    """mi.UInt32, size ``slots * 8``: the node of each packed corner (slot 0: node 0)."""
+    n_cells: int
+    """Number of occupied cells."""
+    bricks: object
+    """mi.Float, size ``brick_res**3`` ([z, y, x]): 1 for a brick of :data:`BRICK`³ cells
+    that holds or touches an occupied cell (grown by one brick), else 0."""
+    brick_res: int
+    """Bricks per axis."""
+
+    @property
+    def slots(self) -> int:
+        """Cells in a packed copy: the occupied ones and the empty one."""
+        return self.n_cells + 1
+
+    @property
+    def share(self) -> float:
+        """Fraction of the grid's cells that are occupied."""
+        return self.n_cells / cells_per_axis(self.res) ** 3
+
+    @classmethod
+    def from_nodes(cls, nonempty: np.ndarray) -> "Occupancy":
+        """The cells with at least one corner where density may be non-negligible.
+
+        Parameters
+        ----------
+        nonempty : numpy.ndarray of bool, shape (R, R, R)
+            [z, y, x]: nodes whose density may be more than negligible.
+        """
+        nonempty = np.asarray(nonempty, bool)
+        res = nonempty.shape[0]
+        if nonempty.shape != (res,) * 3 or res < 2:
+            raise ValueError(f"need a cubic node mask of at least 2 per axis, got {nonempty.shape}")
+        cells = cells_per_axis(res)
+        occupied = np.zeros((cells,) * 3, bool)
+        for dz, dy, dx in CORNERS:
+            occupied |= nonempty[dz:dz + cells, dy:dy + cells, dx:dx + cells]
+        flat = np.flatnonzero(occupied)
+        slot = np.zeros(cells**3, np.uint32)
+        slot[flat] = np.arange(1, flat.size + 1, dtype=np.uint32)
+        k, j, i = (a.astype(np.uint32) for a in np.unravel_index(flat, (cells,) * 3))
+        corners = np.zeros((flat.size + 1, 8), np.uint32)
+        for c, (dz, dy, dx) in enumerate(CORNERS):
+            corners[1:, c] = ((k + dz) * res + j + dy) * res + i + dx
+        # A node is a corner of an occupied cell when one of the 8 cells around it is.
+        touched = np.zeros((res,) * 3, bool)
+        for dz, dy, dx in CORNERS:
+            touched[dz:dz + cells, dy:dy + cells, dx:dx + cells] |= occupied
+        nodes = np.flatnonzero(touched)
+        n_bricks = -(-cells // BRICK)
+        padded = np.zeros((n_bricks * BRICK,) * 3, bool)
+        padded[:cells, :cells, :cells] = occupied
+        bricks = padded.reshape(n_bricks, BRICK, n_bricks, BRICK, n_bricks, BRICK).any((1, 3, 5))
+        bricks = ndimage.binary_dilation(bricks, np.ones((3, 3, 3), bool))
+        return cls(res=res, slot=uint_array(slot), cells=uint_array(flat),
+                   nodes=uint_array(nodes), corners=uint_array(corners), n_cells=int(flat.size),
+                   bricks=float_array(bricks.astype(np.float32)), brick_res=n_bricks)
+
+    def lookup(self, cell):
+        """Packed slots of dense cell indices (mi.UInt32 -> mi.UInt32)."""
+        import mitsuba as mi
+
+        return dr.gather(mi.UInt32, self.slot, cell)
+
+
+def slot_of(cell, occupancy: Occupancy | None):
+    """The packed index of ``cell``: itself on a dense grid, its slot on a sparse one."""
+    return cell if occupancy is None else occupancy.lookup(cell)
+
+
+def occupied_samples(origin, direction, t_first, step, count, res: int, occupancy: Occupancy):
+    """Per ray, the samples ``[first, stop)`` that can meet occupied cells.
+
+    Sample ``j`` of a ray lies at ``t_first + j * step`` (give or take a jitter of less than
+    a step). A coarse march over the occupancy's bricks takes every ``stride``-th sample,
+    with ``stride`` chosen so that each coarse step moves at most half a brick along every
+    axis; the range is widened by one stride each way. Since the brick flags are grown by
+    one brick, no occupied cell along the ray is missed.
+
+    Parameters
+    ----------
+    origin, direction : mi.Point3f, mi.Vector3f
+        Rays in the grid's unit-cube frame, ``direction`` per world unit of t.
+    t_first, step : mi.Float
+        Where the first sample lies and the spacing (world units), per ray or shared.
+    count : mi.UInt32
+        Samples per ray, per ray or shared.
+    res : int
+        Nodes per axis of the occupancy's grid.
+
+    Returns
+    -------
+    first, stop : mi.UInt32
+        Per ray; ``first = stop = 0`` where the ray meets no occupied brick.
+    """
+    import mitsuba as mi
+
+    cells = cells_per_axis(res)
+    d = direction
+    per_sample = step * res * dr.maximum(dr.maximum(dr.abs(d.x), dr.abs(d.y)), dr.abs(d.z))
+    stride = mi.UInt32(dr.maximum(dr.floor(0.5 * BRICK / per_sample), 1.0))
+    n = dr.width(origin)
+    none = dr.full(mi.UInt32, 0xFFFFFFFF, n)
+    side = dr.opaque(mi.UInt32, occupancy.brick_res)
+
+    def body(j, first, last):
+        # Outside the box a sample is clamped onto it, which only brings it nearer to
+        # every point of the box: the half-brick bound still holds.
+        x = dr.fma(d, dr.fma(mi.Float(j), step, t_first), origin)
+        g = dr.clip(x * res - 0.5, 0.0, float(res - 1))
+        b = mi.Vector3u(dr.minimum(dr.floor(g), float(cells - 1))) // BRICK
+        flag = dr.gather(mi.Float, occupancy.bricks, (b.z * side + b.y) * side + b.x) > 0
+        first = dr.select(flag & (first == none), j, first)
+        last = dr.select(flag, j, last)
+        return j + stride, first, last
+
+    _, first, last = dr.while_loop((mi.UInt32(0), none, mi.UInt32(0)),
+                                   lambda j, f, l: j < count, body,
+                                   label="shadowcarve.occupancy.samples")
+    met = first != none
+    start = dr.select(met & (first > stride), first - stride, 0)
+    stop = dr.select(met, dr.minimum(last + stride + 1, count), 0)
+    return start, stop

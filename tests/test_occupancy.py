@@ -1,0 +1,267 @@
+"""The sparse path: an occupancy's cells, and the marchers on them against the dense ones.
+
+Where density is zero outside the occupied cells, the sparse path must give the dense
+path's predictions, and the dense path's gradients at every node that can hold density.
+"""
+
+import drjit as dr
+import numpy as np
+import pytest
+
+from shadowcarve.model import reference
+from shadowcarve.model.cells import pack, unpack_gradient
+from shadowcarve.model.grid import DensityGrid
+from shadowcarve.model.march import march
+from shadowcarve.model.occupancy import Occupancy
+from shadowcarve.model.shadow import ShadowConfig, ShadowModel
+
+from .gradcheck import check_gradient
+from .test_lightmap import LIGHTS
+from .test_march import random_segments
+from .test_shadow_model import BOUNDS, FLOOR, camera_rays
+
+
+def blob(res: int, seed: int = 0) -> np.ndarray:
+    """A random node mask [z, y, x]: a ball of nodes and a few loose ones."""
+    rng = np.random.default_rng(seed)
+    z, y, x = np.meshgrid(*(np.arange(res),) * 3, indexing="ij")
+    c = (res - 1) / 2
+    mask = (x - c) ** 2 + (y - c * 0.8) ** 2 + (z - c) ** 2 <= (res * 0.3) ** 2
+    mask.flat[rng.choice(res**3, 3, replace=False)] = True
+    return mask
+
+
+def test_a_node_occupies_the_cells_it_is_a_corner_of():
+    mask = np.zeros((4, 4, 4), bool)
+    mask[1, 1, 1] = True
+    occ = Occupancy.from_nodes(mask)
+    assert occ.n_cells == 8 and occ.slots == 9 and occ.share == pytest.approx(8 / 27)
+    slot = np.asarray(occ.slot).reshape(3, 3, 3)
+    assert np.all(slot[:2, :2, :2] > 0) and np.count_nonzero(slot) == 8
+    assert sorted(np.unique(slot[slot > 0])) == list(range(1, 9))
+    nodes = np.asarray(occ.nodes)
+    assert len(nodes) == 27 and set(np.unravel_index(nodes, (4, 4, 4))[0]) == {0, 1, 2}
+    corner = Occupancy.from_nodes(np.pad(np.ones((1, 1, 1), bool), ((0, 3),) * 3))
+    assert corner.n_cells == 1 and list(np.asarray(corner.nodes)) == [0, 1, 4, 5, 16, 17, 20, 21]
+
+
+def test_sparse_pack_is_the_dense_pack_of_its_cells():
+    """Slot s holds cell cells[s - 1]'s corners exactly as the dense copy; slot 0 is zero;
+    and unpacking is pack's transpose."""
+    import mitsuba as mi
+
+    res, rng = 5, np.random.default_rng(1)
+    occ = Occupancy.from_nodes(blob(res))
+    for channels in (1, 2):
+        xs = [rng.random(res**3) for _ in range(channels)]
+        fields = [mi.Float(x.astype(np.float32)) for x in xs]
+        sparse = np.asarray(pack(fields, res, occ)).reshape(occ.slots, -1)
+        dense = np.asarray(pack(fields, res)).reshape((res - 1) ** 3, -1)
+        np.testing.assert_array_equal(sparse[0], 0)
+        np.testing.assert_array_equal(sparse[1:], dense[np.asarray(occ.cells)])
+        y = rng.random(sparse.size)
+        back = unpack_gradient(mi.Float(y.astype(np.float32)), res, channels, occ)
+        lhs = float(sparse.ravel().astype(np.float64) @ y)
+        rhs = sum(float(np.asarray(b, np.float64) @ x) for b, x in zip(back, xs))
+        assert lhs == pytest.approx(rhs, rel=1e-5)
+
+
+def sparse_field(res: int, seed: int):
+    """Random density on a blob's nodes, zero elsewhere, its mask and its occupancy."""
+    rng = np.random.default_rng(seed)
+    mask = blob(res, seed)
+    sigma = np.where(mask, rng.random((res,) * 3) * 4, 0.0)
+    return sigma, mask, Occupancy.from_nodes(mask)
+
+
+def test_sparse_march_matches_the_reference():
+    import mitsuba as mi
+
+    res = 6
+    sigma, _, occ = sparse_field(res, 2)
+    vis = np.random.default_rng(3).random((res,) * 3)
+    seg, a = random_segments(60, seed=4)
+    with dr.suspend_grad():
+        out = march(mi.Float(sigma.ravel().astype(np.float32)), seg, res,
+                    vis=mi.Float(vis.ravel().astype(np.float32)), occupancy=occ)
+    ref = reference.march(sigma, a["origin"], a["direction"], a["t_start"], a["step"],
+                          a["count"], a["jitter"], vis)
+    for got, want in zip(out, ref):
+        np.testing.assert_allclose(np.asarray(got), want, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("with_vis", [False, True])
+def test_sparse_march_gradients_match_finite_differences(with_vis):
+    """Finite differences at the nodes that can hold density (the others are frozen)."""
+    import mitsuba as mi
+
+    res = 5
+    sigma0, mask, occ = sparse_field(res, 5)
+    seg, _ = random_segments(50, seed=6)
+    rng = np.random.default_rng(7)
+    g_t, g_d, g_s = (mi.Float(rng.normal(size=50).astype(np.float32)) for _ in range(3))
+    inside = np.flatnonzero(mask)
+    vis = mi.Float(rng.random(res**3).astype(np.float32)) if with_vis else None
+
+    def loss(values):
+        sigma = mi.Float(sigma0.ravel().astype(np.float32))
+        dr.scatter(sigma, values, mi.UInt32(inside.astype(np.uint32)))
+        trans, depth, visible = march(sigma, seg, res, vis, occupancy=occ)
+        return dr.sum(trans * g_t + depth * g_d + visible * g_s)
+
+    grad = check_gradient(loss, sigma0.ravel()[inside])
+    assert np.abs(grad).max() > 1e-3
+
+
+def scene(res: int, seed: int):
+    """A grid whose raw values are random inside a blob and frozen-empty outside, as a fit
+    leaves space that carving emptied."""
+    from shadowcarve.fitting.trainer import EMPTY_RAW
+
+    rng = np.random.default_rng(seed)
+    mask = blob(res, seed)
+    raw = np.where(mask, rng.normal(size=(res,) * 3) * 0.5 + 7.0, EMPTY_RAW)
+    return DensityGrid(BOUNDS, res, raw.astype(np.float32)), mask
+
+
+@pytest.mark.parametrize("test", ["transmittance", "depth"])
+@pytest.mark.parametrize("name", ["point", "directional"])
+def test_sparse_prediction_and_gradients_equal_the_dense_ones(test, name):
+    import mitsuba as mi
+
+    res = 8
+    grid, mask = scene(res, 8)
+    occ = Occupancy.from_nodes(mask)
+    assert 0.1 < occ.share < 0.9
+    model = ShadowModel([LIGHTS[name]], [FLOOR], BOUNDS,
+                        ShadowConfig(test=test, beta=0.2, light_res_factor=3))
+    O, D, _, _ = camera_rays(res=20)
+    target = mi.Float(np.random.default_rng(9).random(400).astype(np.float32))
+    results = []
+    for occupancy in (None, occ):
+        raw = mi.Float(np.asarray(dr.detach(grid.raw)))
+        dr.enable_grad(raw)
+        grid.raw = raw
+        pred = model.predict(grid, grid.sigma(), 0, O, D, occupancy=occupancy)
+        loss = dr.sum(dr.square(pred.shadow - target))
+        dr.backward(loss)
+        results.append((np.asarray(dr.detach(pred.shadow)), np.asarray(dr.detach(pred.depth)),
+                        np.asarray(dr.grad(raw)).reshape((res,) * 3)))
+    (s0, d0, g0), (s1, d1, g1) = results
+    assert s0.max() > 0.3
+    np.testing.assert_allclose(s1, s0, atol=2e-6)
+    np.testing.assert_allclose(d1, d0, rtol=1e-5, atol=1e-6)
+    scale = np.abs(g0[mask]).max()
+    assert scale > 1e-4
+    np.testing.assert_allclose(g1[mask], g0[mask], rtol=1e-4, atol=1e-5 * scale)
+
+
+def test_sparse_shadow_gradients_match_finite_differences():
+    """The whole forward model on the sparse path, light map and visibility included."""
+    import mitsuba as mi
+
+    res = 6
+    grid, mask = scene(res, 10)
+    occ = Occupancy.from_nodes(mask)
+    raw_all = np.asarray(grid.raw, np.float64)
+    inside = np.flatnonzero(mask)
+    model = ShadowModel([LIGHTS["point"]], [FLOOR], BOUNDS, ShadowConfig(light_res_factor=3))
+    O, D, _, _ = camera_rays(res=16)
+    target = mi.Float(np.random.default_rng(11).random(256).astype(np.float32))
+
+    def loss(values):
+        raw = mi.Float(raw_all.astype(np.float32))
+        dr.scatter(raw, values, mi.UInt32(inside.astype(np.uint32)))
+        grid.raw = raw
+        pred = model.predict(grid, grid.sigma(), 0, O, D, occupancy=occ)
+        return dr.sum(dr.square(pred.shadow - target))
+
+    grad = check_gradient(loss, raw_all[inside], eps=4e-2)
+    assert np.abs(grad).max() > 1e-4
+
+
+@pytest.mark.parametrize("name", ["point", "directional"])
+def test_light_map_skips_empty_space_and_stops_where_opaque(name):
+    """On a grid of several bricks with a small dense ball, the sparse light map marches
+    a fraction of the slices and still stores the dense map's visibility."""
+    from shadowcarve.model.lightmap import occupied_range
+
+    res = 40
+    z, y, x = np.meshgrid(*(np.arange(res),) * 3, indexing="ij")
+    mask = (x - 12) ** 2 + (y - 16) ** 2 + (z - 20) ** 2 <= 36
+    sigma = np.where(mask, 400.0, 0.0)
+    grid = DensityGrid(BOUNDS, res, grid_raw_for(sigma))
+    occ = Occupancy.from_nodes(mask)
+    model = ShadowModel([LIGHTS[name]], [FLOOR], BOUNDS)
+    maps = []
+    with dr.suspend_grad():
+        for occupancy in (None, occ):
+            smap = model.shadow_map(0, grid).build(grid.sigma(), res, occupancy)
+            maps.append([np.exp(-np.asarray(t, np.float64)) for t in smap.tau])
+    assert min(dense.min() for dense in maps[0]) < 1e-9  # opaque: rays stop inside it
+    for dense, sparse in zip(*maps):
+        np.testing.assert_allclose(sparse, dense, atol=1e-6)
+    marched = total = 0
+    for view, rays in zip(smap.views, smap.rays):
+        first, stop = occupied_range(rays, view, res, occ)
+        marched += int(dr.sum(stop - first)[0])
+        total += view.slices * view.res**2
+    assert 0 < marched < 0.3 * total
+
+
+def grid_raw_for(sigma):
+    return DensityGrid(BOUNDS, sigma.shape[0]).activation.raw_for(sigma).astype(np.float32)
+
+
+def test_a_sparse_fit_is_the_dense_fit(tmp_path):
+    """The whole fit on both paths: the same losses step for step and the same density,
+    while the sparse one marched a part of the cells."""
+    import json
+
+    from shadowcarve.fitting.config import PRESETS, merge
+    from shadowcarve.fitting.pipeline import run_fit
+
+    from .conftest import sphere_dataset
+    from .test_fit import SMALL_SCORE
+
+    data = sphere_dataset(tmp_path)
+    stages = [{"resolution": 12, "sigma_px": 2.0, "iterations": 20, "lr": 0.3},
+              {"resolution": 24, "sigma_px": 1.0, "iterations": 40, "lr": 0.2}]
+    runs = {}
+    for mode in ("never", "always"):
+        cfg = merge(PRESETS["quick"], {"data": {"image_size": 32}, "carve": {"resolution": 24},
+                                       "score": SMALL_SCORE, "stages": stages,
+                                       "model": {"sparse": mode}}, mode)
+        run_fit(data, tmp_path / mode, cfg, renders=False)
+        lines = (tmp_path / mode / "metrics.jsonl").read_text().splitlines()
+        steps = [r for r in map(json.loads, lines) if r["kind"] == "step"]
+        runs[mode] = (np.array([r["loss"] for r in steps]), [r["occupied"] for r in steps],
+                      np.load(tmp_path / mode / "density.npz")["sigma"])
+    (loss0, occupied0, sigma0), (loss1, occupied1, sigma1) = runs["never"], runs["always"]
+    assert set(occupied0) == {1.0} and max(occupied1) < 0.95
+    np.testing.assert_allclose(loss1, loss0, rtol=1e-3)
+    np.testing.assert_allclose(sigma1, sigma0, rtol=1e-2, atol=1e-3 * sigma0.max())
+
+
+def test_the_occupancy_follows_the_density():
+    """Raw nodes above the floor, grown by the band, inside the allowed region; upsampled
+    as the marched grid is."""
+    from scipy import ndimage
+
+    from shadowcarve.fitting.trainer import OCCUPANCY_BAND, marched_nonempty
+
+    res = 10
+    raw = np.full((res,) * 3, -30.0)
+    raw[4, 4, 4] = raw[4, 4, 5] = 1.0
+    raw[1, 1, 1] = -5.0  # below the floor: empty
+    grown = ndimage.binary_dilation(raw > -3.0, iterations=OCCUPANCY_BAND)
+    np.testing.assert_array_equal(marched_nonempty(raw, -3.0, None, 1), grown)
+    allowed = np.ones((res,) * 3)
+    allowed[:, :, 6:] = 0
+    np.testing.assert_array_equal(marched_nonempty(raw, -3.0, allowed, 1), grown & (allowed > 0))
+    fine = marched_nonempty(raw, -3.0, None, 2)
+    assert fine.shape == (2 * res,) * 3
+    # A marched node counts exactly where some counted raw node is in its stencil.
+    near = ndimage.binary_dilation(np.kron(grown, np.ones((2, 2, 2))), np.ones((3, 3, 3)))
+    assert fine[9, 9, 9] and not fine[2, 2, 2] and np.all(near[fine])
+    assert np.all(marched_nonempty(np.full((4,) * 3, -30.0), -3.0, None, 1))  # nothing yet
