@@ -4,6 +4,7 @@
     python scripts/scaling.py                         # all three axes (about 15 min here)
     python scripts/scaling.py --axis grid --values 32 64 128
     python scripts/scaling.py --json                  # one JSON line per point
+    python scripts/scaling.py --axis grid --sparse always --out runs/scaling_sparse.jsonl
 
 Each point runs in its own process (its peak memory is its own): it loads a bunny
 dataset, carves the hull (48^3), and runs one fit stage at the point's grid
@@ -39,15 +40,17 @@ from shadowcarve.backend import init
 init("cpu")
 from shadowcarve.data.dataset import load_dataset
 from shadowcarve.fitting.carve import carve
-from shadowcarve.fitting.config import FitConfig, OptimConfig, Stage, DataConfig
+from shadowcarve.fitting.config import FitConfig, ModelConfig, Stage, DataConfig
 from shadowcarve.fitting.frames import load_frames
 from shadowcarve.fitting.trainer import Trainer
 root, res, steps, image = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+sparse = sys.argv[5]
 t0 = time.perf_counter()
 ds = load_dataset(root)
 frames = load_frames(ds, image, 10)
 stage = Stage(res, 1.0, steps, 0.1)
-cfg = FitConfig(data=DataConfig(image_size=image), stages=(stage,))
+cfg = FitConfig(data=DataConfig(image_size=image), stages=(stage,),
+                model=ModelConfig(sparse=sparse))
 frames.targets(stage.sigma_px)  # what a stage computes first
 hull = carve(frames, ds.lights, ds.receivers, ds.bounds, 48, 20)
 setup = time.perf_counter() - t0
@@ -55,6 +58,7 @@ trainer = Trainer(frames, ds.lights, ds.receivers, ds.bounds, cfg, hull)
 trainer.run_stage(0)
 t = np.diff([0.0] + [r["time"] for r in trainer.history.steps])
 print(json.dumps({"setup_s": setup, "first_step_s": float(t[0]),
+                  "occupied": trainer.occupied_share,
                   "step_s": float(np.median(t[1:])) if len(t) > 1 else float(t[0]),
                   "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
@@ -76,17 +80,18 @@ def dataset(views: int, image: int) -> Path:
     return folder
 
 
-def measure(axis: str, value: int, steps: int) -> dict:
+def measure(axis: str, value: int, steps: int, sparse: str = "auto") -> dict:
     point = {**BASE, axis: value}
     root = dataset(point["views"], point["image"])
     start = time.perf_counter()
     done = subprocess.run([sys.executable, "-c", POINT, str(root), str(point["grid"]),
-                           str(steps), str(point["image"])], capture_output=True, text=True,
+                           str(steps), str(point["image"]), sparse], capture_output=True, text=True,
                           cwd=REPO, check=False)
     if done.returncode != 0:
         return {"axis": axis, **point, "error": done.stderr.strip().splitlines()[-1:]}
     out = json.loads(done.stdout.strip().splitlines()[-1])
-    return {"axis": axis, **point, **out, "process_s": time.perf_counter() - start}
+    return {"axis": axis, **point, "sparse": sparse, **out,
+            "process_s": time.perf_counter() - start}
 
 
 def exponent(rows: list[dict], axis: str, key: str) -> float | None:
@@ -103,12 +108,14 @@ def main() -> int:
     parser.add_argument("--values", type=int, nargs="+", help="points of a single --axis")
     parser.add_argument("--steps", type=int, default=5, help="fit steps per point")
     parser.add_argument("--json", action="store_true", help="print one JSON line per point")
+    parser.add_argument("--sparse", default="auto", choices=("auto", "always", "never"),
+                        help="the fit's model.sparse (auto: sparse where it pays)")
     parser.add_argument("--out", default=str(REPO / "docs" / "scaling.jsonl"))
     args = parser.parse_args()
     rows = []
     for axis in args.axis:
         for value in (args.values if args.values else AXES[axis]):
-            rows.append(measure(axis, value, args.steps))
+            rows.append(measure(axis, value, args.steps, args.sparse))
             print(json.dumps(rows[-1]) if args.json else rows[-1], file=sys.stderr, flush=True)
     Path(args.out).write_text("".join(json.dumps(r) + "\n" for r in rows))
     print("| axis | grid | views | image px | set-up s | step s | peak MB |")

@@ -183,7 +183,7 @@ def test_sparse_shadow_gradients_match_finite_differences():
 @pytest.mark.parametrize("name", ["point", "directional"])
 def test_light_map_skips_empty_space_and_stops_where_opaque(name):
     """On a grid of several bricks with a small dense ball, the sparse light map marches
-    a fraction of the slices and still stores the dense map's visibility."""
+    a fraction of the slices and still gives the dense map's visibility and gradients."""
     from shadowcarve.model.lightmap import occupied_range
 
     res = 40
@@ -193,14 +193,25 @@ def test_light_map_skips_empty_space_and_stops_where_opaque(name):
     grid = DensityGrid(BOUNDS, res, grid_raw_for(sigma))
     occ = Occupancy.from_nodes(mask)
     model = ShadowModel([LIGHTS[name]], [FLOOR], BOUNDS)
-    maps = []
-    with dr.suspend_grad():
-        for occupancy in (None, occ):
-            smap = model.shadow_map(0, grid).build(grid.sigma(), res, occupancy)
-            maps.append([np.exp(-np.asarray(t, np.float64)) for t in smap.tau])
+    import mitsuba as mi
+
+    maps, grads = [], []
+    for occupancy in (None, occ):
+        sigma = mi.Float(np.asarray(dr.detach(grid.sigma())))
+        dr.enable_grad(sigma)
+        smap = model.shadow_map(0, grid).build(sigma, res, occupancy)
+        vis = [dr.exp(-t) for t in smap.tau]
+        weights = [mi.Float(np.random.default_rng(k).random(dr.width(v)).astype(np.float32))
+                   for k, v in enumerate(vis)]
+        dr.backward(sum(dr.sum(w * v) for w, v in zip(weights, vis)))
+        maps.append([np.asarray(dr.detach(v), np.float64) for v in vis])
+        grads.append(np.asarray(dr.grad(sigma)).reshape((res,) * 3)[mask])
     assert min(dense.min() for dense in maps[0]) < 1e-9  # opaque: rays stop inside it
     for dense, sparse in zip(*maps):
         np.testing.assert_allclose(sparse, dense, atol=1e-6)
+    scale = np.abs(grads[0]).max()
+    assert scale > 0
+    np.testing.assert_allclose(grads[1], grads[0], rtol=1e-3, atol=1e-5 * scale)
     marched = total = 0
     for view, rays in zip(smap.views, smap.rays):
         first, stop = occupied_range(rays, view, res, occ)

@@ -270,6 +270,9 @@ class Trainer:
             new_raw = new_raw - regularizers.surface_area_step(
                 grid.raw, grid.activation, grid.res, grid.voxel_size, allowed,
                 lr * reg.area_step)
+        # Evaluated here: left lazy, each step's raw values would be an expression of the
+        # last step's, and the chain would grow (and be traced again) step after step.
+        dr.eval(new_raw)
         grid.raw = new_raw
         return {"loss": float(loss[0]), "mask_loss": float(mask_loss[0])}
 
