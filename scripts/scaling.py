@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """How a fit's time and memory grow with grid resolution, views and image size.
 
-    python scripts/scaling.py                         # all three axes (about 15 min here)
+    python scripts/scaling.py                         # all three axes
     python scripts/scaling.py --axis grid --values 32 64 128
     python scripts/scaling.py --json                  # one JSON line per point
     python scripts/scaling.py --axis grid --sparse always --out runs/scaling_sparse.jsonl
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
-AXES = {"grid": [32, 64, 96, 128, 192, 256], "views": [25, 50, 100, 200, 400],
+AXES = {"grid": [32, 64, 96, 128], "views": [25, 50, 100, 200, 400],
         "image": [32, 64, 128, 256, 512]}
 #: What the other axes are held at.
 BASE = {"grid": 32, "views": 100, "image": 128}
