@@ -75,11 +75,13 @@ def occupied_part(seg: Segments, res: int, occupancy) -> Segments:
     """The same segments without the samples before and after the occupied cells along
     each ray (:func:`shadowcarve.model.occupancy.occupied_samples`); the samples kept
     lie where they lay."""
+    import mitsuba as mi
+
     first, stop = occupied_samples(seg.origin, seg.direction,
                                    dr.fma(seg.jitter, seg.step, seg.t_start), seg.step,
                                    seg.count, res, occupancy)
     return Segments(origin=seg.origin, direction=seg.direction,
-                    t_start=dr.fma(type(seg.step)(first), seg.step, seg.t_start),
+                    t_start=dr.fma(mi.Float(first), seg.step, seg.t_start),
                     step=seg.step, count=stop - first, jitter=seg.jitter)
 
 
