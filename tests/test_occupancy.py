@@ -18,7 +18,7 @@ from shadowcarve.model.shadow import ShadowConfig, ShadowModel
 from .gradcheck import check_gradient
 from .test_lightmap import LIGHTS
 from .test_march import random_segments
-from .test_shadow_model import BOUNDS, FLOOR, camera_rays
+from .test_shadow_model import BOUNDS, FLOOR, camera_rays, grid_raw
 
 
 def blob(res: int, seed: int = 0) -> np.ndarray:
@@ -190,7 +190,7 @@ def test_light_map_skips_empty_space_and_stops_where_opaque(name):
     z, y, x = np.meshgrid(*(np.arange(res),) * 3, indexing="ij")
     mask = (x - 12) ** 2 + (y - 16) ** 2 + (z - 20) ** 2 <= 36
     sigma = np.where(mask, 400.0, 0.0)
-    grid = DensityGrid(BOUNDS, res, grid_raw_for(sigma))
+    grid = DensityGrid(BOUNDS, res, grid_raw(sigma, res))
     occ = Occupancy.from_nodes(mask)
     model = ShadowModel([LIGHTS[name]], [FLOOR], BOUNDS)
     import mitsuba as mi
@@ -219,9 +219,6 @@ def test_light_map_skips_empty_space_and_stops_where_opaque(name):
         total += view.slices * view.res**2
     assert 0 < marched < 0.3 * total
 
-
-def grid_raw_for(sigma):
-    return DensityGrid(BOUNDS, sigma.shape[0]).activation.raw_for(sigma).astype(np.float32)
 
 
 def test_a_sparse_fit_is_the_dense_fit(tmp_path):

@@ -155,7 +155,7 @@ class Trainer:
         self.grid: DensityGrid | None = None
         self.occupied_share = 1.0
         """Share of the marched cells that can hold density, at the last rebuild of the
-        occupancy (1.0 without one)."""
+        occupancy (1.0 where none was built)."""
         self.adam: Adam | None = None
         self.stages_done = 0
         # Smoothed target masks by sigma_px, made for all stages at once (targets_for).
@@ -174,8 +174,10 @@ class Trainer:
     def occupancy(self, allowed: np.ndarray | None, res: int) -> Occupancy | None:
         """The cells of the marched grid that can hold density (:func:`marched_nonempty`),
         or None where the step marches them all (``model.sparse``, :func:`sparse_pays`)."""
-        if self.cfg.model.sparse == "never" or self.grid is None:
-            return None
+        mode, marched = self.cfg.model.sparse, res * self.cfg.model.supersample
+        self.occupied_share = 1.0
+        if mode == "never" or self.grid is None or (mode == "auto" and marched < SPARSE_MIN_RES):
+            return None  # not worth building: the step marches every cell
         raw = np.asarray(self.grid.raw).reshape((res,) * 3)
         nonempty = marched_nonempty(raw, float(self.tv_floor(self.grid)[0]), allowed,
                                     self.cfg.model.supersample)

@@ -24,7 +24,7 @@ from .cells import CORNERS, cells_per_axis
 from .jit import float_array, uint_array
 
 #: Cells per side of a brick, the unit in which rays find where occupied space begins
-#: and ends along them (:func:`shadowcarve.model.lightmap.occupied_range`).
+#: and ends along them (:func:`occupied_samples`).
 BRICK = 4
 
 
