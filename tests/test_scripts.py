@@ -152,3 +152,15 @@ def test_visual_hull_of_a_sphere_converges_to_the_sphere(tmp_path):
     # wrong projection (flipped v, a camera looking the wrong way) would carve the ball away.
     assert recall == sorted(recall) and iou == sorted(iou)
     assert recall[-1] > 0.93 and 0.9 < iou[-1] < 0.99
+
+
+def test_side_by_side_turns_a_peer_map_to_the_truth_orientation():
+    import numpy as np
+
+    sbs = load("deepshadow_side_by_side")
+    truth = np.random.default_rng(0).random((6, 6))
+    for stored, name in ((truth, "as is"), (truth.T, "transposed"),
+                         (truth[::-1], "flipped up-down"), (truth[:, ::-1], "flipped left-right")):
+        turn, how, err = sbs.oriented(stored, truth)
+        assert how == name and err == 0.0
+        np.testing.assert_array_equal(turn(stored), truth)
