@@ -84,6 +84,9 @@ class OptimConfig:
 
     rays_per_batch: int = field(default=8192, metadata=_range(64))
     """Camera rays per step (in 8 x 8 pixel tiles from random training frames)."""
+    shadow_tiles: float = field(default=0.0, metadata=_range(0.0, 0.95))
+    """Share of the tiles drawn over shadow pixels, reweighted so the expected loss is
+    the uniform one (``fitting/tiles.py``); 0: every tile uniform."""
     lr_decay: float = field(default=0.5, metadata=_range(1e-6, 1.0))
     """Learning-rate factor reached at the end of each stage (exponential decay)."""
     beta1: float = field(default=0.9, metadata=_range(0.0, 0.999999))

@@ -30,6 +30,7 @@ from . import regularizers
 from .config import FitConfig, Stage, shadow_config
 from .frames import FrameSet
 from .optim import Adam
+from .tiles import TileSampler
 
 TILE = 8
 #: Raw value of space outside the allowed region (density ~1e-13 per voxel).
@@ -149,6 +150,7 @@ class Trainer:
             self.objects = float_array(object_pixels(frames, lights, receivers, bounds, hull))
         self.history = History()
         self._tv_floor = None  # tv_floor()
+        self._tiles: TileSampler | None = None  # batch(), with optim.shadow_tiles
         self.hull_trusted = True
         """False when the carved hull missed observed shadows (``optim.start = "auto"``
         then starts from empty space)."""
@@ -215,18 +217,26 @@ class Trainer:
     # -- one step -------------------------------------------------------------------
 
     def batch(self, rng: np.random.Generator, light: int, n_rays: int):
-        """Ray and target indices of ``n_rays`` rays in 8 x 8 tiles of training frames lit by ``light``."""
+        """Ray and target indices of ``n_rays`` rays in 8 x 8 tiles of training frames lit
+        by ``light``, and each ray's loss weight (None: all 1; see ``optim.shadow_tiles``)."""
         fr = self.frames
         w, h = fr.intrinsics.w, fr.intrinsics.h
         tw, th = min(TILE, w), min(TILE, h)
         choices = np.flatnonzero(fr.train & (fr.frame_light == light))
         n_tiles = max(1, n_rays // (tw * th))
         frame = rng.choice(choices, n_tiles)
-        x0, y0 = rng.integers(0, w - tw + 1, n_tiles), rng.integers(0, h - th + 1, n_tiles)
+        if self.cfg.optim.shadow_tiles > 0:
+            if self._tiles is None:
+                self._tiles = TileSampler(fr.masks, (tw, th), self.cfg.optim.shadow_tiles)
+            x0, y0, weight = self._tiles.draw(rng, frame)
+            weight = np.repeat(weight, tw * th)
+        else:
+            x0, y0 = rng.integers(0, w - tw + 1, n_tiles), rng.integers(0, h - th + 1, n_tiles)
+            weight = None
         dy, dx = np.meshgrid(np.arange(th), np.arange(tw), indexing="ij")
         pixel = ((y0[:, None] + dy.ravel()) * w + x0[:, None] + dx.ravel()).ravel()
         frame = np.repeat(frame, tw * th)
-        return fr.frame_camera[frame] * fr.n_pixels + pixel, frame * fr.n_pixels + pixel
+        return fr.frame_camera[frame] * fr.n_pixels + pixel, frame * fr.n_pixels + pixel, weight
 
     def tv_floor(self, grid: DensityGrid):
         """The raw value of negligible density (``NEGLIGIBLE_DEPTH``), made once per fit:
@@ -243,7 +253,7 @@ class Trainer:
              occupancy: Occupancy | None = None) -> dict:
         import mitsuba as mi
 
-        ray_idx, tgt_idx = self.batch(rng, light, self.cfg.optim.rays_per_batch)
+        ray_idx, tgt_idx, weight = self.batch(rng, light, self.cfg.optim.rays_per_batch)
         ray_idx, tgt_idx = uint_array(ray_idx), uint_array(tgt_idx)
         origin = dr.gather(mi.Point3f, self.origins, ray_idx)
         direction = dr.gather(mi.Vector3f, self.directions, ray_idx)
@@ -253,7 +263,8 @@ class Trainer:
         dr.enable_grad(grid.raw)
         view = grid.marched(self.cfg.model.supersample)
         pred = model.predict(view, view.sigma(), light, origin, direction, jitter, occupancy)
-        mask_loss = dr.mean(dr.square(pred.shadow - target))
+        mask_loss = dr.square(pred.shadow - target)
+        mask_loss = dr.mean(mask_loss if weight is None else float_array(weight) * mask_loss)
         # Not `loss += ...`: that would change mask_loss too (the same Dr.Jit array).
         loss = mask_loss
         reg = self.cfg.reg
