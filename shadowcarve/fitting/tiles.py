@@ -40,14 +40,16 @@ class TileSampler:
     def __init__(self, masks: np.ndarray, tile: tuple[int, int], shadow_share: float):
         self.tw, self.th = tile
         _, h, w = masks.shape
-        self.nx, self.ny = w - self.tw + 1, h - self.th + 1
+        self.width, self.nx, self.ny = w, w - self.tw + 1, h - self.th + 1
         self.share = float(shadow_share)
         self.pixels: list[np.ndarray] = []
+        self.has_shadow: np.ndarray | None = None
         self.p_shadow: np.ndarray | None = None
         if self.share > 0:
             ax, ay = _origin_matrix(w, self.tw), _origin_matrix(h, self.th)
             shadow = masks > 0
             counts = shadow.reshape(len(masks), -1).sum(1)
+            self.has_shadow = counts > 0
             self.pixels = [np.flatnonzero(m) for m in shadow]
             self.p_shadow = np.einsum("yo,fyx,xp->fop", ay, shadow.astype(np.float64), ax)
             self.p_shadow /= np.maximum(counts, 1)[:, None, None]
@@ -60,16 +62,14 @@ class TileSampler:
         if self.share <= 0:
             return x0, y0, weight
         over = rng.random(n) < self.share
-        w = self.nx + self.tw - 1
         for i in np.flatnonzero(over):
             px = self.pixels[frames[i]]
             if len(px):
                 p = px[rng.integers(len(px))]
-                y, x = divmod(int(p), w)
+                y, x = divmod(int(p), self.width)
                 x0[i] = min(max(x - rng.integers(self.tw), 0), self.nx - 1)
                 y0[i] = min(max(y - rng.integers(self.th), 0), self.ny - 1)
         uniform = 1.0 / (self.nx * self.ny)
-        has = np.array([len(self.pixels[f]) > 0 for f in frames])
         mix = (1 - self.share) * uniform + self.share * self.p_shadow[frames, y0, x0]
-        weight = np.where(has, uniform / mix, 1.0)
+        weight = np.where(self.has_shadow[frames], uniform / mix, 1.0)
         return x0, y0, weight
