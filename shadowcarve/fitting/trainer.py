@@ -263,8 +263,10 @@ class Trainer:
         dr.enable_grad(grid.raw)
         view = grid.marched(self.cfg.model.supersample)
         pred = model.predict(view, view.sigma(), light, origin, direction, jitter, occupancy)
+        # Each ray's weight keeps every per-ray term's expectation the uniform one.
+        weight = None if weight is None else float_array(weight)
         mask_loss = dr.square(pred.shadow - target)
-        mask_loss = dr.mean(mask_loss if weight is None else float_array(weight) * mask_loss)
+        mask_loss = dr.mean(mask_loss if weight is None else weight * mask_loss)
         # Not `loss += ...`: that would change mask_loss too (the same Dr.Jit array).
         loss = mask_loss
         reg = self.cfg.reg
@@ -273,7 +275,8 @@ class Trainer:
                                                                 self.tv_floor(grid))
         if self.objects is not None:
             seen = dr.gather(mi.Float, self.objects, tgt_idx)
-            loss = loss + reg.silhouette * dr.mean(seen * dr.square(1.0 - pred.opacity))
+            outline = seen * dr.square(1.0 - pred.opacity)
+            loss = loss + reg.silhouette * dr.mean(outline if weight is None else weight * outline)
         dr.backward(loss)
         grad = dr.grad(grid.raw)
         if allowed is not None:
