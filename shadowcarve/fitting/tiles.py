@@ -51,7 +51,8 @@ class TileSampler:
             counts = shadow.reshape(len(masks), -1).sum(1)
             self.has_shadow = counts > 0
             self.pixels = [np.flatnonzero(m) for m in shadow]
-            self.p_shadow = np.einsum("yo,fyx,xp->fop", ay, shadow.astype(np.float64), ax)
+            # Two products, not one three-operand einsum (which loops over all five axes).
+            self.p_shadow = ay.T @ shadow.astype(np.float64) @ ax
             self.p_shadow /= np.maximum(counts, 1)[:, None, None]
 
     def draw(self, rng: np.random.Generator, frames: np.ndarray):
