@@ -177,7 +177,7 @@ CONFIG_KEYS = {"": ["method", "shadow_test", "seed", "bounds", "bounds_from", "e
                "optim": ["rays_per_batch", "shadow_tiles", "lr_decay", "beta1", "beta2",
                          "init_opacity", "start"],
                "reg": ["tv", "area_step", "hull", "silhouette"],
-               "model": ["supersample", "shadow_bias_voxels", "attached_shadows"],
+               "model": ["supersample", "shadow_bias_voxels"],
                "mesh": ["surface_optical_depth", "smooth_pairs"],
                "evidence": ["prune", "min_pixels_per_frame"],
                "score": ["surface_samples", "iou_lattice"]}

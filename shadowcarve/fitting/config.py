@@ -139,10 +139,6 @@ class ModelConfig:
                                       metadata=_range(0.0, 64.0))
     """Transmittance test: light path skipped next to a camera sample, in voxels of the
     fit's grid (``model.shadow.ShadowConfig``, whose default this is)."""
-    attached_shadows: bool = False
-    """Darken faces turned away from the light by the density's gradient, not only by
-    occlusion (``model/attached.py``): parts thinner than the shadow bias then show the
-    dark side the masks show."""
     sparse: str = field(default="auto", metadata=_range(choices=("auto", "always", "never")))
     """March only the cells that can hold density (``model/occupancy.py``): rays skip the
     empty space before and after them, light rays also stop where they turn opaque, and
@@ -251,8 +247,7 @@ def shadow_config(cfg: FitConfig, samples_per_voxel: float | None = None):
     base = ShadowConfig()
     return ShadowConfig(test=cfg.shadow_test, samples_per_voxel=samples_per_voxel / f,
                         shadow_bias_voxels=cfg.model.shadow_bias_voxels * f,
-                        light_res_factor=base.light_res_factor / f,
-                        attached_shadows=cfg.model.attached_shadows)
+                        light_res_factor=base.light_res_factor / f)
 
 
 def difference(cfg: FitConfig, base: FitConfig) -> dict:

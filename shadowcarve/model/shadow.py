@@ -36,7 +36,6 @@ import drjit as dr
 import numpy as np
 
 from ..elements import Bounds, Light, Receiver
-from .attached import facing
 from .grid import DensityGrid
 from .jit import point3, vector3
 from .lightmap import DeepShadowMap, stored_slices
@@ -66,10 +65,6 @@ class ShadowConfig:
     half-space seen and lit at equal angles, the composited visibility is 1/2 at
     any density; a short bias lets a lit face shadow itself through its own density
     ramp, which erodes lit faces as a fit goes on."""
-
-    attached_shadows: bool = False
-    """Transmittance test: also darken samples on faces turned away from the light, read
-    from the density's gradient (:mod:`shadowcarve.model.attached`)."""
 
     def __post_init__(self):
         if self.test not in SHADOW_TESTS:
@@ -150,8 +145,6 @@ class ShadowModel:
         if self.config.test == "transmittance":
             bias = self.config.shadow_bias_voxels * grid.voxel_size
             vis_nodes = self._node_visibility(smap, grid, bias, occupancy)
-            if self.config.attached_shadows:
-                vis_nodes = vis_nodes * facing(grid, sigma, self.lights[light_index])
             trans, depth, visible = march(sigma, seg, grid.res, vis=vis_nodes,
                                           max_count=max_count, occupancy=occupancy)
             v_recv = smap.visibility(x_recv) * self._facing(light_index, x_recv, normal, direction)
