@@ -164,3 +164,12 @@ def test_side_by_side_turns_a_peer_map_to_the_truth_orientation():
         turn, how, err = sbs.oriented(stored, truth)
         assert how == name and err == 0.0
         np.testing.assert_array_equal(turn(stored), truth)
+
+
+def test_visible_parts_a_lone_ball_is_all_its_shadow(tiny):
+    """The whole mesh reproduces the masks it was rendered into, and taking out its only
+    part changes exactly its shadow pixels."""
+    out = load("visible_parts").visible_parts(tiny)
+    assert out["mismatch_px_per_frame"] < 0.5 and out["shadow_px_per_frame"] > 5
+    (part,) = out["parts"]
+    assert part["changed_px_per_frame"] > 0.9 * out["shadow_px_per_frame"]
