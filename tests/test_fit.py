@@ -187,7 +187,8 @@ def test_presets_for_several_lights(tmp_path):
     assert (quick.data.min_image_size, quick8.data.min_image_size, quick8.model.supersample) == \
         (48, 96, 1)
     assert difference(several, one) == {"data.min_image_size": 96, "reg.area_step": 0.0,
-                                        "model.supersample": 1}
+                                        "model.supersample": 1, "optim.shadow_tiles": 0.5}
+    assert one.optim.shadow_tiles == 0.0
     assert quick8.stages == quick.stages and quick8.carve == quick.carve
     toml = tmp_path / "c.toml"
     toml.write_text("[data]\nimage_size = 64\n")  # the file still beats the preset

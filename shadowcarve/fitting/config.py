@@ -226,9 +226,10 @@ PRESETS: dict[str, FitConfig] = {
 #: What every preset changes when the dataset has several lights (before the ``--config``
 #: file and the flags, which still override it). Several lights pin the shape down, so
 #: finer images give a finer shape, the surface-area step only biases it, and the grid
-#: can be marched as it is; with one light the step is what keeps the shape solid.
+#: can be marched as it is; with one light the step is what keeps the shape solid. The
+#: shadow tiles were chosen on the four-light validation suite (docs/validation.md).
 SEVERAL_LIGHTS = {"data": {"min_image_size": 96}, "reg": {"area_step": 0.0},
-                  "model": {"supersample": 1}}
+                  "model": {"supersample": 1}, "optim": {"shadow_tiles": 0.5}}
 
 
 def shadow_config(cfg: FitConfig, samples_per_voxel: float | None = None):
