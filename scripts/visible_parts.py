@@ -23,22 +23,6 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 
-def exact_masks(mesh, frames, lights, receivers) -> np.ndarray:
-    """Exact shadow masks of ``mesh`` for every frame, bool (F, h * w)."""
-    from shadowcarve.fitting.mesh_masks import occluder_scene, shadow_masks
-
-    scene = occluder_scene(mesh, receivers)
-    origins, directions = frames.rays()
-    n = frames.n_pixels
-    out = np.zeros((len(frames.frame_light), n), bool)
-    for light in np.unique(frames.frame_light):
-        rows = np.flatnonzero(frames.frame_light == light)
-        pix = (frames.frame_camera[rows][:, None] * n + np.arange(n)).ravel()
-        out[rows] = shadow_masks(scene, lights[light], origins[pix],
-                                 directions[pix]).reshape(len(rows), n)
-    return out
-
-
 def visible_parts(root) -> dict:
     """Per part: volume and the pixels per frame its removal changes; and the whole mesh's
     disagreement with the dataset's masks."""
@@ -46,6 +30,7 @@ def visible_parts(root) -> dict:
 
     from shadowcarve.data.dataset import load_dataset
     from shadowcarve.fitting.frames import load_frames
+    from shadowcarve.fitting.mesh_masks import frame_masks
 
     ds = load_dataset(root)
     if not ds.gt_mesh_path:
@@ -53,13 +38,14 @@ def visible_parts(root) -> dict:
     frames = load_frames(ds, ds.frames[0].intrinsics.w, 0)
     gt = trimesh.load(Path(ds.root) / ds.gt_mesh_path, force="mesh")
     parts = gt.split(only_watertight=False)
-    target = frames.full_masks.reshape(len(frames.frame_light), -1) > 0.5
-    whole = exact_masks(gt, frames, ds.lights, ds.receivers)
+    every = np.arange(len(frames.frame_light))
+    target = frames.full_masks.reshape(len(every), -1) > 0.5
+    whole = frame_masks(gt, frames, every, ds.lights, ds.receivers)
     rows = []
     for k, part in enumerate(parts):
         rest = [q for j, q in enumerate(parts) if j != k]
         mesh = trimesh.util.concatenate(rest) if rest else trimesh.Trimesh()
-        changed = exact_masks(mesh, frames, ds.lights, ds.receivers) != whole
+        changed = frame_masks(mesh, frames, every, ds.lights, ds.receivers) != whole
         rows.append({"part": k, "volume": float(abs(part.volume)),
                      "bounds": part.bounds.round(3).tolist(),
                      "changed_px_per_frame": float(changed.sum(1).mean())})

@@ -73,6 +73,28 @@ def shadow_masks(scene, light: Light, origins: np.ndarray, directions: np.ndarra
     return valid & (~same_side | occluded | ~light.in_cone(to_light))
 
 
+def frame_masks(mesh: trimesh.Trimesh, frames: FrameSet, chosen, lights: list[Light],
+                receivers: list[Receiver]) -> np.ndarray:
+    """Exact shadow masks of ``mesh`` for the frames ``chosen``, at the working resolution.
+
+    Returns
+    -------
+    numpy.ndarray
+        bool (len(chosen), h * w).
+    """
+    chosen = np.asarray(chosen, int)
+    origins, directions = frames.rays()
+    n = frames.n_pixels
+    scene = occluder_scene(mesh, receivers)
+    out = np.zeros((len(chosen), n), bool)
+    for light in np.unique(frames.frame_light[chosen]):
+        rows = np.flatnonzero(frames.frame_light[chosen] == light)
+        pix = (frames.frame_camera[chosen[rows]][:, None] * n + np.arange(n)).ravel()
+        out[rows] = shadow_masks(scene, lights[light], origins[pix],
+                                 directions[pix]).reshape(len(rows), n)
+    return out
+
+
 def mask_iou(meshes, frames: FrameSet, chosen, lights: list[Light],
              receivers: list[Receiver]) -> list[float]:
     """IoU of each mesh's exact shadow masks with the masks of frames ``chosen``
@@ -91,19 +113,10 @@ def mask_iou(meshes, frames: FrameSet, chosen, lights: list[Light],
         One IoU per mesh; 0 where neither mask has a shadow pixel.
     """
     chosen = np.asarray(chosen, int)
-    origins, directions = frames.rays()
-    n = frames.n_pixels
     target = frames.masks[chosen].reshape(len(chosen), -1) > 0.5
     out = []
     for mesh in meshes:
-        scene = occluder_scene(mesh, receivers)
-        inter = union = 0
-        for light in np.unique(frames.frame_light[chosen]):
-            rows = np.flatnonzero(frames.frame_light[chosen] == light)
-            pix = (frames.frame_camera[chosen[rows]][:, None] * n + np.arange(n)).ravel()
-            pred = shadow_masks(scene, lights[light], origins[pix], directions[pix])
-            tgt = target[rows].ravel()
-            inter += np.count_nonzero(pred & tgt)
-            union += np.count_nonzero(pred | tgt)
-        out.append(float(inter / union) if union else 0.0)
+        pred = frame_masks(mesh, frames, chosen, lights, receivers)
+        union = np.count_nonzero(pred | target)
+        out.append(float(np.count_nonzero(pred & target) / union) if union else 0.0)
     return out
