@@ -150,7 +150,7 @@ class Trainer:
             self.objects = float_array(object_pixels(frames, lights, receivers, bounds, hull))
         self.history = History()
         self._tv_floor = None  # tv_floor()
-        self._tiles: TileSampler | None = None  # batch(), with optim.shadow_tiles
+        self._tiles: TileSampler | None = None  # batch()
         self.hull_trusted = True
         """False when the carved hull missed observed shadows (``optim.start = "auto"``
         then starts from empty space)."""
@@ -225,14 +225,10 @@ class Trainer:
         choices = np.flatnonzero(fr.train & (fr.frame_light == light))
         n_tiles = max(1, n_rays // (tw * th))
         frame = rng.choice(choices, n_tiles)
-        if self.cfg.optim.shadow_tiles > 0:
-            if self._tiles is None:
-                self._tiles = TileSampler(fr.masks, (tw, th), self.cfg.optim.shadow_tiles)
-            x0, y0, weight = self._tiles.draw(rng, frame)
-            weight = np.repeat(weight, tw * th)
-        else:
-            x0, y0 = rng.integers(0, w - tw + 1, n_tiles), rng.integers(0, h - th + 1, n_tiles)
-            weight = None
+        if self._tiles is None:
+            self._tiles = TileSampler(fr.masks, (tw, th), self.cfg.optim.shadow_tiles)
+        x0, y0, weight = self._tiles.draw(rng, frame)
+        weight = np.repeat(weight, tw * th) if self._tiles.share > 0 else None
         dy, dx = np.meshgrid(np.arange(th), np.arange(tw), indexing="ij")
         pixel = ((y0[:, None] + dy.ravel()) * w + x0[:, None] + dx.ravel()).ravel()
         frame = np.repeat(frame, tw * th)
@@ -265,8 +261,11 @@ class Trainer:
         pred = model.predict(view, view.sigma(), light, origin, direction, jitter, occupancy)
         # Each ray's weight keeps every per-ray term's expectation the uniform one.
         weight = None if weight is None else float_array(weight)
-        mask_loss = dr.square(pred.shadow - target)
-        mask_loss = dr.mean(mask_loss if weight is None else weight * mask_loss)
+
+        def ray_mean(x):
+            return dr.mean(x if weight is None else weight * x)
+
+        mask_loss = ray_mean(dr.square(pred.shadow - target))
         # Not `loss += ...`: that would change mask_loss too (the same Dr.Jit array).
         loss = mask_loss
         reg = self.cfg.reg
@@ -275,8 +274,7 @@ class Trainer:
                                                                 self.tv_floor(grid))
         if self.objects is not None:
             seen = dr.gather(mi.Float, self.objects, tgt_idx)
-            outline = seen * dr.square(1.0 - pred.opacity)
-            loss = loss + reg.silhouette * dr.mean(outline if weight is None else weight * outline)
+            loss = loss + reg.silhouette * ray_mean(seen * dr.square(1.0 - pred.opacity))
         dr.backward(loss)
         grad = dr.grad(grid.raw)
         if allowed is not None:
