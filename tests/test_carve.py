@@ -56,3 +56,61 @@ def test_small_pixels_without_the_factor_carve_the_object(sharp, monkeypatch):
     """The failure that the pixel factor prevents (so the test above can fail)."""
     lost, inside = carved_away(sharp, 128, 16, factor=1, monkeypatch=monkeypatch)
     assert lost > 0.5 * inside
+
+
+HIGH_LIGHTS = "".join(
+    f'<emitter type="point"><point name="position" x="{0.67 * np.cos(a):.3f}" y="3.13" '
+    f'z="{0.67 * np.sin(a):.3f}"/><rgb name="intensity" value="40"/></emitter>'
+    for a in np.radians(30 + 90 * np.arange(4)))
+PLATE = ('<shape type="cube" id="plate"><transform name="to_world">'
+         '<scale x="0.3" y="0.025" z="0.24"/><translate y="0.025"/></transform></shape>')
+
+
+@pytest.fixture(scope="module")
+def plate(tmp_path_factory):
+    """A plate 0.05 thick on the floor under four lights 78 degrees high, 24 views of 64 px:
+    its top is lit like the floor and its shadow falls under itself."""
+    from shadowcarve.scene.loader import load_scene
+    from shadowcarve.synthesis.synthesize import synthesize
+
+    from .conftest import FLOOR, write_scene
+
+    folder = tmp_path_factory.mktemp("plate")
+    sidecar = """
+        receivers = ["floor"]
+        [camera]
+        width = 64
+        height = 64
+        fov_deg = 40.0
+        [orbit]
+        views = 24
+        radius = 3.0
+        elevation_deg = [15.0, 65.0]
+        target = [0.0, 0.025, 0.0]
+    """
+    scene = load_scene(write_scene(folder / "scene", FLOOR + PLATE + HIGH_LIGHTS, sidecar))
+    synthesize(scene, folder / "data")
+    return load_dataset(folder / "data")
+
+
+def test_a_hull_that_misses_the_shadows_is_carved_again(plate):
+    """The shadow-volume start carves a plate lit on top away (its shadowed floor is seen
+    lit, through it); the hull check notices and carving from the full box keeps it."""
+    from shadowcarve.fitting.config import resolve
+    from shadowcarve.fitting.evaluate import Evaluator
+    from shadowcarve.fitting.pipeline import checked_hull, choose_bounds
+
+    cfg = resolve("default", lights=len(plate.lights))
+    frames = load_frames(plate, 64, 10)
+    bounds, _ = choose_bounds(plate, frames, cfg)
+    res = cfg.carve.resolution
+    p = DensityGrid(bounds, res).node_positions()
+    centres = np.stack([np.asarray(p.x), np.asarray(p.y), np.asarray(p.z)], axis=1)
+    inside = np.all(np.abs(centres - [0.0, 0.025, 0.0]) < [0.3, 0.025, 0.24], axis=1)
+    assert inside.sum() > 50
+
+    first = carving.carve(frames, plate.lights, plate.receivers, bounds, res, 20)
+    assert np.mean(first.ravel()[inside]) < 0.5
+    hull, check = checked_hull(plate, frames, bounds, cfg, Evaluator(plate, frames, bounds, cfg))
+    assert check["trusted"] and check["carving"] != "shadow volume"
+    assert np.mean(hull.ravel()[inside]) > 0.9

@@ -43,6 +43,9 @@ OPAQUE_PER_VOXEL = 30.0
 #: point that one camera sees through a lit part of the object, another sees dark); with
 #: fewer training cameras carving starts from the full box.
 MIN_CAMERAS_FOR_SHADOW_VOLUME = 8
+#: A voxel's light path is tested from this many voxels toward the light, past its own
+#: voxel and the next.
+FREE_PATH_BIAS_VOXELS = 1.5
 
 
 def _voxel(p_unit, res: int):
@@ -223,11 +226,15 @@ def _evidence_rays(frames: FrameSet, sel: np.ndarray, receivers, lit_px, dark_px
 
 
 def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], bounds: Bounds,
-          res: int, iterations: int, progress=None, dark_fraction: float = 0.0) -> np.ndarray:
+          res: int, iterations: int, progress=None, dark_fraction: float = 0.0,
+          shadow_volume_start: bool = True) -> np.ndarray:
     """The carved hull: occupancy of ``res^3`` voxels over ``bounds``, bool [z, y, x].
 
     ``dark_fraction`` > 0 trades conservativeness for tightness in the initial
-    shadow volume (see :func:`shadow_volume`); it is used only to find bounds.
+    shadow volume (see :func:`shadow_volume`); it is used only to find bounds. Without
+    ``shadow_volume_start`` the rounds start from the full box: slower to tighten, but
+    free of the shadow volume's premise (an object's shadowed floor is seen dark or not
+    at all), which an object lit on top whose shadow falls under itself breaks.
     """
     import mitsuba as mi
 
@@ -237,7 +244,7 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
     inside = dr.full(mi.Bool, True, res**3)
     n_cameras = len(np.unique(frames.frame_camera[frames.train]))
     lights_for_volume = np.unique(frames.frame_light[frames.train]) \
-        if n_cameras >= MIN_CAMERAS_FOR_SHADOW_VOLUME else []
+        if shadow_volume_start and n_cameras >= MIN_CAMERAS_FOR_SHADOW_VOLUME else []
     for light_index in lights_for_volume:
         inside &= shadow_volume(frames, int(light_index), lights[light_index], receivers,
                                 grid.node_positions(), coverage, dark_fraction)
@@ -258,7 +265,7 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
         sigma = occ * (OPAQUE_PER_VOXEL / grid.voxel_size)
         for light_index, smap in maps.items():
             smap.build(sigma, res)
-            free = dr.select(smap.visibility(nodes, 1.5 * grid.voxel_size) > 0.5, 1.0, 0.0)
+            free = dr.select(smap.visibility(nodes, FREE_PATH_BIAS_VOXELS * grid.voxel_size) > 0.5, 1.0, 0.0)
             o, d, t_recv, dark, floor_points, lit_floor = rays[light_index]
             met = _camera_pass(occ, free, carved, o, d, dark, t_recv, bounds, res, step)
             _light_paths(carved, floor_points, lights[light_index], bounds, res, step,

@@ -113,6 +113,38 @@ def hull_grid(hull: np.ndarray, bounds: Bounds) -> DensityGrid:
                        grid.activation)
 
 
+#: How a hull is carved, in order, until one casts the observed shadows: carving's own
+#: start, then the full box (no premise), then the full box on a grid twice as fine,
+#: pooled back (a voxel occupied if any of its eight is), for objects as thin as a voxel.
+CARVINGS = (("shadow volume", True, 1), ("full box", False, 1), ("full box, fine", False, 2))
+
+
+def checked_hull(dataset: Dataset, frames: FrameSet, bounds: Bounds, cfg: FitConfig,
+                 evaluator: Evaluator) -> tuple[np.ndarray, dict]:
+    """The carved hull (bool [z, y, x] at ``cfg.carve.resolution``) and its check:
+    ``shadow_recall`` (the share of the observed shadows it casts), whether it is
+    ``trusted`` and which of :data:`CARVINGS` made it.
+
+    A hull that misses observed shadows did not contain the object. Carving's
+    shadow-volume start assumes an object's shadowed floor is seen dark or not at all,
+    which an object lit on top whose shadow falls under itself (a plate under a high
+    light) breaks; and carving errs by up to a voxel at the surface, which a plate one
+    voxel thick does not survive. So such a hull is carved again without the premise,
+    then finer. If every hull misses them, the fit acts in the whole box.
+    """
+    res = cfg.carve.resolution
+    check = TrainingError(evaluator.model(False), frames, 1)
+    for name, shadow_volume_start, factor in CARVINGS:
+        hull = carve(frames, dataset.lights, dataset.receivers, bounds, factor * res,
+                     cfg.carve.iterations, shadow_volume_start=shadow_volume_start)
+        if factor > 1:
+            hull = hull.reshape(res, factor, res, factor, res, factor).any(axis=(1, 3, 5))
+        recall = check.shadow_recall(hull_grid(hull, bounds))
+        if recall >= HULL_MIN_RECALL:
+            return hull, {"shadow_recall": recall, "trusted": True, "carving": name}
+    return hull, {"shadow_recall": recall, "trusted": False, "carving": name}
+
+
 def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
         on_stage=None, on_step=None) -> FitState:
     """Carve, fit and cut the mesh of ``dataset`` under ``cfg``.
@@ -138,20 +170,15 @@ def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
         if dataset.gt_mesh_path else None
     evaluator = Evaluator(dataset, frames, bounds, cfg, gt)
     t0 = time.perf_counter()
-    hull = carve(frames, dataset.lights, dataset.receivers, bounds, cfg.carve.resolution,
-                 cfg.carve.iterations)
+    hull, check = checked_hull(dataset, frames, bounds, cfg, evaluator)
     carve_mesh = extract(hull.astype(np.float32), bounds, 0.5, smooth_pairs=cfg.mesh.smooth_pairs)
     state = FitState(cfg, dataset, frames, bounds, bounds_from, hull, hull_grid(hull, bounds),
                      carve_mesh, evaluator, gt, times={"carve_s": time.perf_counter() - t0,
                                                        "stages_s": []})
+    state.hull_check = check
     if cfg.method == "carve":
         state.grid, state.mesh = state.carve_grid, carve_mesh
         return state
-    # A hull that misses observed shadows did not contain the object (carving's shadow
-    # volumes assume the floor under an object is seen dark or not at all, which a flat
-    # object lit from above breaks): the fit then acts in the whole box, from empty space.
-    recall = TrainingError(evaluator.model(False), frames, 1).shadow_recall(state.carve_grid)
-    state.hull_check = {"shadow_recall": recall, "trusted": recall >= HULL_MIN_RECALL}
     trainer = Trainer(frames, dataset.lights, dataset.receivers, bounds, cfg,
                       hull if state.hull_check["trusted"] else np.ones_like(hull),
                       evaluate=evaluator)
