@@ -114,3 +114,15 @@ def test_a_hull_that_misses_the_shadows_is_carved_again(plate):
     hull, check = checked_hull(plate, frames, bounds, cfg, Evaluator(plate, frames, bounds, cfg))
     assert check["trusted"] and check["carving"] != "shadow volume"
     assert np.mean(hull.ravel()[inside]) > 0.9
+
+
+def test_the_report_says_when_the_hull_was_carved_again():
+    from shadowcarve.fitting.report import evidence_lines
+
+    def text(**hull):
+        return " ".join(evidence_lines({"hull": hull}))
+
+    assert "Carved hull" not in text(carving="shadow volume", shadow_recall=1.0, trusted=True)
+    assert "full box" in text(carving="full box", shadow_recall=0.97, trusted=True)
+    assert "whole box" in text(carving="full box, twice as fine", shadow_recall=0.6,
+                               trusted=False)

@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from .conftest import REPO
@@ -174,3 +175,21 @@ def test_visible_parts_a_lone_ball_is_all_its_shadow(tiny):
     assert out["mismatch_px_per_frame"] < 0.5 and out["shadow_px_per_frame"] > 5
     (part,) = out["parts"]
     assert part["changed_px_per_frame"] > 0.9 * out["shadow_px_per_frame"]
+
+
+def test_normal_error_floor_of_a_plane_is_zero_and_a_step_is_found():
+    from shadowcarve.cameras import Intrinsics
+
+    floor = load("normal_error_floor")
+    intr = Intrinsics(w=32, h=32, fl_x=40.0, fl_y=40.0, cx=16.0, cy=16.0)
+    v, u = np.mgrid[0:32, 0:32]
+    plane = 2.0 + 0.01 * u + 0.005 * v
+    inner = np.zeros((32, 32), bool)
+    inner[4:-4, 4:-4] = True  # blurring and resizing change the border rows
+    table, share = floor.rows(plane, inner, intr)
+    assert share == 0.0
+    assert max(normal for _, _, normal, _, _ in table) < 0.5
+    step = np.where(u < 16, 2.0, 2.5)
+    marked = floor.step_pixels(step)
+    assert marked[:, 14:18].all() and not marked[:, :13].any() and not marked[:, 19:].any()
+    assert floor.coarsened(step, 2).shape == step.shape
