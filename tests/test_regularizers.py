@@ -98,3 +98,37 @@ def test_total_variation_treats_everything_below_the_floor_as_one_empty_value(va
     dr.backward(regularizers.total_variation(x, res, mi.Float(-2.0)))
     grad = np.asarray(dr.grad(x)).reshape(raw.shape)
     assert np.all(grad[raw < -2.0] == 0) and np.any(grad[raw > 0] != 0)
+
+
+def test_face_weights_measure_world_area_in_a_flat_box():
+    """A 0.5 x 0.1 x 0.5 cuboid in a 1 x 0.2 x 1 box on a 40^3 grid (voxels 5 times
+    flatter than wide): with the weights the surface area is its world area, 0.7, over the
+    face of the box's volume, 0.2^(2/3); counted per node pair it would be 1.5 whatever the
+    cuboid's proportions. In a cube every weight is 1."""
+    import mitsuba as mi
+
+    res = 40
+    assert regularizers.face_weights((2.0, 2.0, 2.0)) == pytest.approx((1.0, 1.0, 1.0))
+    solid = np.zeros((res, res, res))
+    solid[10:30, 10:30, 10:30] = 50.0 * res  # [z, y, x]; opaque nodes
+    sigma = mi.Float(solid.ravel().astype(np.float32))
+    weights = regularizers.face_weights((1.0, 0.2, 1.0))
+    area = float(regularizers.surface_area(sigma, res, 0.2 / res, 1e-4, weights)[0])
+    assert area == pytest.approx(0.7 / 0.2 ** (2 / 3), rel=0.01)
+    assert float(regularizers.surface_area(sigma, res, 0.2 / res, 1e-4)[0]) == \
+        pytest.approx(1.5, rel=0.01)
+
+
+def test_weighted_priors_gradients():
+    res = 4
+    x0 = np.random.default_rng(5).random(res**3) * 3
+    weights = regularizers.face_weights((1.0, 0.3, 0.6))
+
+    def area(sigma):
+        return regularizers.surface_area(sigma, res, 0.3 / res, 1e-3, weights)
+
+    def tv(raw):
+        return regularizers.total_variation(raw, res, None, weights)
+
+    assert np.abs(check_gradient(area, x0)).max() > 1e-3
+    assert np.abs(check_gradient(tv, x0)).max() > 1e-3

@@ -2,6 +2,12 @@
 
 - ``tv``: total variation of the raw grid, mean squared difference between
   neighbouring nodes. Smooths the field, suppresses floaters.
+
+Both priors that are in use (``tv`` and ``surface_area_step``) weight each axis's
+differences by the world area of the voxel face they cross (:func:`face_weights`): in a
+box that is not a cube the voxels are not cubes, and counted per node pair a face across
+the short axis would cost as much as one many times its area across a long axis (a
+plate's box made its rim 7 times dearer per area than its top, and the fit thinned it).
 - ``sparsity``: ``mean(alpha)``: prefers less occupied space. Space that no
   observation needs (the region under an object that no light reaches and
   every camera sees against the object's own shadow) empties; enclosed
@@ -23,6 +29,8 @@ from __future__ import annotations
 
 import drjit as dr
 
+from ..model.jit import opaque_float
+
 
 def _neighbour_differences(values, res: int) -> list:
     """``values(next node) - values`` along x, y and z for a res^3 [z, y, x] grid (0 at
@@ -37,8 +45,23 @@ def _neighbour_differences(values, res: int) -> list:
             for coord, stride in ((x, 1), (y, res), (z, res * res))]
 
 
-def total_variation(raw, res: int, floor=None):
+def face_weights(extent) -> tuple[float, float, float]:
+    """Per axis (x, y, z), the area of the voxel face a difference along it crosses, over
+    the face of a cubic voxel of the same volume: all 1 in a cube.
+
+    ``extent`` is the box's size (x, y, z); the grid has the same node count per axis, so
+    node spacings are proportional to it.
+    """
+    hx, hy, hz = (float(e) for e in extent)
+    cube_face = (hx * hy * hz) ** (2.0 / 3.0)
+    return hy * hz / cube_face, hx * hz / cube_face, hx * hy / cube_face
+
+
+def total_variation(raw, res: int, floor=None, weights=None):
     """Mean squared difference of ``raw`` (size res^3, [z, y, x]) between neighbours.
+
+    With ``weights`` (:func:`face_weights`), each axis's squared differences count by the
+    world area of the faces they cross.
 
     With ``floor``, raw values below it count as ``floor``: all empty space is alike, so
     the step from fitted density down to the frozen value outside the allowed region
@@ -51,14 +74,15 @@ def total_variation(raw, res: int, floor=None):
     if floor is not None:
         raw = dr.maximum(raw, floor)
     total = mi.Float(0.0)
-    for diff in _neighbour_differences(raw, res):
-        total += dr.mean(dr.square(diff))
+    for w, diff in zip(weights or (1.0, 1.0, 1.0), _neighbour_differences(raw, res)):
+        total += dr.mean(dr.square(diff)) * (1.0 if weights is None else opaque_float(w))
     return total / 3.0
 
 
-def surface_area(sigma, res: int, voxel_size: float, eps: float = 1e-3):
+def surface_area(sigma, res: int, voxel_size: float, eps: float = 1e-3, weights=None):
     """``res * sum over axes of mean (sqrt(d^2 + eps^2) - eps)``, ``d`` the difference of
-    neighbouring opacities: the surface area in box faces as ``eps`` goes to 0.
+    neighbouring opacities: the surface area in box faces as ``eps`` goes to 0 (with
+    ``weights``, :func:`face_weights`, each axis's term counts by its faces' world area).
 
     Near-L1 on purpose: at ``eps = 0.2`` the bunny's gain from the term was gone (IoU
     0.706 against 0.742). The price is reproducibility: where neighbours are nearly
@@ -71,8 +95,9 @@ def surface_area(sigma, res: int, voxel_size: float, eps: float = 1e-3):
 
     alpha = 1.0 - dr.exp(-sigma * voxel_size)
     total = mi.Float(0.0)
-    for diff in _neighbour_differences(alpha, res):
-        total += dr.mean(dr.sqrt(dr.square(diff) + eps * eps) - eps)
+    for w, diff in zip(weights or (1.0, 1.0, 1.0), _neighbour_differences(alpha, res)):
+        term = dr.mean(dr.sqrt(dr.square(diff) + eps * eps) - eps)
+        total += term * (1.0 if weights is None else opaque_float(w))
     return total * res
 
 
@@ -84,7 +109,8 @@ def surface_area(sigma, res: int, voxel_size: float, eps: float = 1e-3):
 AREA_STEP_EPS = 0.01
 
 
-def surface_area_step(raw, activation, res: int, voxel_size: float, allowed, size: float):
+def surface_area_step(raw, activation, res: int, voxel_size: float, allowed, size: float,
+                      weights=None):
     """A plain-gradient step down :func:`surface_area`, to subtract from ``raw``.
 
     Why not a loss term for Adam: Adam divides each node's gradient by its own RMS,
@@ -105,6 +131,8 @@ def surface_area_step(raw, activation, res: int, voxel_size: float, allowed, siz
         1 where the fit may change the grid, 0 elsewhere (no step there).
     size : float
         The step at nodes where the gradient equals its RMS over the grid (raw units).
+    weights : tuple of 3 floats, optional
+        :func:`face_weights` of the box (none: every axis alike).
 
     Returns
     -------
@@ -115,7 +143,7 @@ def surface_area_step(raw, activation, res: int, voxel_size: float, allowed, siz
 
     raw = mi.Float(dr.detach(raw))
     dr.enable_grad(raw)
-    dr.backward(surface_area(activation(raw), res, voxel_size, AREA_STEP_EPS))
+    dr.backward(surface_area(activation(raw), res, voxel_size, AREA_STEP_EPS, weights))
     grad = dr.grad(raw)
     if allowed is not None:
         grad *= allowed

@@ -270,8 +270,8 @@ class Trainer:
         loss = mask_loss
         reg = self.cfg.reg
         if reg.tv > 0:
-            loss = loss + reg.tv * regularizers.total_variation(grid.raw, grid.res,
-                                                                self.tv_floor(grid))
+            loss = loss + reg.tv * regularizers.total_variation(
+                grid.raw, grid.res, self.tv_floor(grid), regularizers.face_weights(grid.extent))
         if self.objects is not None:
             seen = dr.gather(mi.Float, self.objects, tgt_idx)
             loss = loss + reg.silhouette * ray_mean(seen * dr.square(1.0 - pred.opacity))
@@ -283,7 +283,7 @@ class Trainer:
         if reg.area_step > 0:  # outside Adam on purpose: see regularizers.surface_area_step
             new_raw = new_raw - regularizers.surface_area_step(
                 grid.raw, grid.activation, grid.res, grid.voxel_size, allowed,
-                lr * reg.area_step)
+                lr * reg.area_step, regularizers.face_weights(grid.extent))
         # Evaluated here: left lazy, each step's raw values would be an expression of the
         # last step's, and the chain would grow (and be traced again) step after step.
         dr.eval(new_raw)
