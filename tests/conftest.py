@@ -64,10 +64,15 @@ def sphere_scene(tmp_path):
     return write_scene(tmp_path, body, sidecar)
 
 
-RING = "".join(
-    f'<emitter type="point"><point name="position" x="{2.2 * np.cos(a):.3f}" y="3" '
-    f'z="{2.2 * np.sin(a):.3f}"/><rgb name="intensity" value="40"/></emitter>'
-    for a in np.radians(22.5 + 45 * np.arange(8)))
+def point_lights(radius: float, height: float, azimuths_deg) -> str:
+    """Point emitters on a circle of ``radius`` at ``height``, one per azimuth (degrees)."""
+    return "".join(
+        f'<emitter type="point"><point name="position" x="{radius * np.cos(a):.3f}" '
+        f'y="{height}" z="{radius * np.sin(a):.3f}"/><rgb name="intensity" value="40"/>'
+        '</emitter>' for a in np.radians(azimuths_deg))
+
+
+RING = point_lights(2.2, 3, 22.5 + 45 * np.arange(8))
 BALL = ('<shape type="sphere" id="ball"><point name="center" x="0" y="0.5" z="0"/>'
         '<float name="radius" value="0.4"/></shape>')
 

@@ -9,6 +9,7 @@ from shadowcarve.fitting.frames import load_frames
 from shadowcarve.fitting.pipeline import clip_to_receivers
 from shadowcarve.model.grid import DensityGrid
 
+from .conftest import point_lights
 from .test_fit import sphere_dataset
 
 
@@ -58,10 +59,7 @@ def test_small_pixels_without_the_factor_carve_the_object(sharp, monkeypatch):
     assert lost > 0.5 * inside
 
 
-HIGH_LIGHTS = "".join(
-    f'<emitter type="point"><point name="position" x="{0.67 * np.cos(a):.3f}" y="3.13" '
-    f'z="{0.67 * np.sin(a):.3f}"/><rgb name="intensity" value="40"/></emitter>'
-    for a in np.radians(30 + 90 * np.arange(4)))
+HIGH_LIGHTS = point_lights(0.67, 3.13, 30 + 90 * np.arange(4))  # 78 degrees up
 PLATE = ('<shape type="cube" id="plate"><transform name="to_world">'
          '<scale x="0.3" y="0.025" z="0.24"/><translate y="0.025"/></transform></shape>')
 

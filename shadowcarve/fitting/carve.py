@@ -43,9 +43,6 @@ OPAQUE_PER_VOXEL = 30.0
 #: point that one camera sees through a lit part of the object, another sees dark); with
 #: fewer training cameras carving starts from the full box.
 MIN_CAMERAS_FOR_SHADOW_VOLUME = 8
-#: A voxel's light path is tested from this many voxels toward the light, past its own
-#: voxel and the next.
-FREE_PATH_BIAS_VOXELS = 1.5
 
 
 def _voxel(p_unit, res: int):
@@ -265,7 +262,7 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
         sigma = occ * (OPAQUE_PER_VOXEL / grid.voxel_size)
         for light_index, smap in maps.items():
             smap.build(sigma, res)
-            free = dr.select(smap.visibility(nodes, FREE_PATH_BIAS_VOXELS * grid.voxel_size) > 0.5, 1.0, 0.0)
+            free = dr.select(smap.visibility(nodes, 1.5 * grid.voxel_size) > 0.5, 1.0, 0.0)
             o, d, t_recv, dark, floor_points, lit_floor = rays[light_index]
             met = _camera_pass(occ, free, carved, o, d, dark, t_recv, bounds, res, step)
             _light_paths(carved, floor_points, lights[light_index], bounds, res, step,

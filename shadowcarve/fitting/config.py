@@ -111,7 +111,8 @@ class RegConfig:
     """Regularisers, each weighted against the mean squared mask error."""
 
     tv: float = field(default=1e-3, metadata=_range(0.0))
-    """Total variation of the raw grid (smoothness)."""
+    """Total variation of the raw grid (smoothness), each axis's differences weighted by
+    the world area of the voxel faces they cross (``regularizers.face_weights``)."""
     area_step: float = field(default=0.1, metadata=_range(0.0))
     """Size of a plain-gradient step down the opacity field's surface area after each
     Adam step, as a fraction of the learning rate where the area's gradient is at its RMS

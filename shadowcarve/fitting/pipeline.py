@@ -116,7 +116,8 @@ def hull_grid(hull: np.ndarray, bounds: Bounds) -> DensityGrid:
 #: How a hull is carved, in order, until one casts the observed shadows: carving's own
 #: start, then the full box (no premise), then the full box on a grid twice as fine,
 #: pooled back (a voxel occupied if any of its eight is), for objects as thin as a voxel.
-CARVINGS = (("shadow volume", True, 1), ("full box", False, 1), ("full box, twice as fine", False, 2))
+CARVINGS = (("shadow volume", True, 1), ("full box", False, 1),
+            ("full box, twice as fine", False, 2))
 
 
 def checked_hull(dataset: Dataset, frames: FrameSet, bounds: Bounds, cfg: FitConfig,

@@ -1,28 +1,20 @@
 """Regularisers of the density grid (all differentiable Dr.Jit expressions).
 
-- ``tv``: total variation of the raw grid, mean squared difference between
-  neighbouring nodes. Smooths the field, suppresses floaters.
+- ``total_variation``: of the raw grid, the mean squared difference between
+  neighbouring nodes (``reg.tv``). Smooths the field, suppresses floaters.
+- ``surface_area``: the surface area of the opacity field, ``res * mean |grad alpha|``
+  with the gradient as differences between neighbouring nodes summed over the three axes
+  (an anisotropic total variation, in units of one face of the box). Among the shapes
+  that cast the same shadows it prefers the one with the least surface: material added
+  toward the light, or a hollow behind a shell, adds surface.
+- ``surface_area_step``: a plain-gradient step down that area, taken outside Adam
+  (``reg.area_step``).
 
-Both priors that are in use (``tv`` and ``surface_area_step``) weight each axis's
-differences by the world area of the voxel face they cross (:func:`face_weights`): in a
-box that is not a cube the voxels are not cubes, and counted per node pair a face across
-the short axis would cost as much as one many times its area across a long axis (a
-plate's box made its rim 7 times dearer per area than its top, and the fit thinned it).
-- ``sparsity``: ``mean(alpha)``: prefers less occupied space. Space that no
-  observation needs (the region under an object that no light reaches and
-  every camera sees against the object's own shadow) empties; enclosed
-  cavities that it hollows out are filled again when the mesh is extracted.
-- ``area``: the surface area of the opacity field, ``res * mean |grad alpha|`` with the
-  gradient as differences between neighbouring nodes summed over the three axes (an
-  anisotropic total variation, in units of one face of the box). Among the shapes
-  that cast the same shadows it prefers the one with the least surface: material
-  added toward the light, or a hollow behind a shell, adds surface.
-- ``surface_area_step``: the same surface area as a plain-gradient step, taken outside
-  Adam (the default way the prior enters a fit; ``area`` is the loss-term form).
-- ``binary``: ``mean(alpha (1 - alpha))`` with ``alpha = 1 - exp(-sigma h)`` the
-  opacity of one voxel: zero for empty or opaque voxels, largest for
-  half-transparent ones, so it pushes the field toward a solid/empty partition
-  that marching cubes can cut cleanly.
+Both weight each axis's differences by the world area of the voxel face they cross
+(:func:`face_weights`): in a box that is not a cube the voxels are not cubes, and counted
+per node pair a face across the short axis would cost as much as one several times its
+area across a long axis (a flat object's rim against its top), which thinned flat
+objects into sheets.
 """
 
 from __future__ import annotations
