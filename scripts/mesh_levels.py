@@ -9,7 +9,8 @@ For every run folder (its ``density.npz`` and ``metrics.json``) and every level
 ``sigma * h`` in ``--optical-depths`` (h the fitted grid's voxel size), cut from
 the field of the run's ``mesh.source`` and smoothed as its ``mesh.smooth_pairs`` says: the
 volumetric IoU, Chamfer distance and F-score of that cut against the dataset's
-ground truth (no refit). With ``--self-consistency`` also,
+ground truth (no refit), and over several such runs a last line with the mean (and the
+worst IoU) per level. With ``--self-consistency`` also,
 without any ground truth, the agreement of the cut's silhouettes (ray-traced
 from 12 training cameras) with the fitted density's own predicted opacity
 silhouettes (opacity > 0.5) from the same cameras: IoU and area ratio.
@@ -62,6 +63,7 @@ def main() -> int:
     from shadowcarve.fitting.metrics import GroundTruth, geometry
     from shadowcarve.fitting.runs import load_run
 
+    scores = []  # per run with a ground truth: (IoU, Chamfer, F) per level
     for run in map(Path, args.runs):
         ds, grid, cfg = load_run(run, check_files=False)
         sigma = grid.marched(cfg.model.supersample).sigma_numpy()  # what the mesh is cut from
@@ -70,16 +72,24 @@ def main() -> int:
         gt = GroundTruth(trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")) \
             if ds.gt_mesh_path else None
         sil = silhouettes(ds, grid, meshes, cfg) if args.self_consistency else None
-        cells = []
+        cells, row = [], []
         for k, tau in enumerate(args.optical_depths):
             text = f"{tau:g}:"
             if gt is not None:
                 g = geometry(meshes[k], gt)
+                row.append((g.iou, g.chamfer, g.fscore))
                 text += f" IoU {g.iou:.3f} Chamfer {g.chamfer:.4f} F {g.fscore:.3f}"
             if sil is not None:
                 text += f" silhouette IoU {sil[k][0]:.3f} area {sil[k][1]:.2f}"
             cells.append(text)
         print(f"{run.name}: " + " | ".join(cells), flush=True)
+        if row:
+            scores.append(row)
+    if len(scores) > 1:
+        mean, worst = np.mean(scores, axis=0), np.min(scores, axis=0)
+        print(f"mean over {len(scores)} runs: " + " | ".join(
+            f"{tau:g}: IoU {m[0]:.3f} (worst {w[0]:.3f}) Chamfer {m[1]:.4f} F {m[2]:.3f}"
+            for tau, m, w in zip(args.optical_depths, mean, worst)))
     return 0
 
 

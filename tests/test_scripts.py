@@ -120,10 +120,15 @@ def test_mesh_levels_recuts_a_fit(sphere_run):
     """scripts/mesh_levels.py re-cuts a finished fit at the given levels, with GT metrics."""
     run, _ = sphere_run
     done = subprocess.run([sys.executable, "scripts/mesh_levels.py", "--optical-depths", "0.1,0.7",
-                           str(run)], cwd=REPO, capture_output=True, text=True, check=False)
+                           str(run), str(run)], cwd=REPO, capture_output=True, text=True,
+                          check=False)
     assert done.returncode == 0, done.stderr
-    line = done.stdout.strip().splitlines()[-1]
-    assert line.startswith("run: 0.1: IoU ") and " | 0.7: IoU " in line
+    *runs, mean = done.stdout.strip().splitlines()[-3:]
+    assert runs[0] == runs[1]
+    assert runs[0].startswith("run: 0.1: IoU ") and " | 0.7: IoU " in runs[0]
+    # Over two copies of one run, the mean and the worst are that run's numbers.
+    iou = runs[0].split("IoU ")[1].split()[0]
+    assert mean.startswith(f"mean over 2 runs: 0.1: IoU {iou} (worst {iou})"), mean
 
 
 def test_upsample_jump_evaluates_a_fit_and_its_upsampled_grid(sphere_run):
