@@ -3,17 +3,34 @@
 from __future__ import annotations
 
 import hashlib
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from ..errors import ShadowcarveError
 
 
+def referenced_files(scene: Path) -> list[Path]:
+    """The files a scene file names (meshes, textures, included scenes), resolved
+    against its folder as Mitsuba resolves them, in the order they appear."""
+    try:
+        root = ET.parse(scene).getroot()
+    except ET.ParseError:
+        return []  # the loader reports the syntax error
+    names = [el.get("value") for el in root.iter("string") if el.get("name") == "filename"]
+    names += [el.get("filename") for el in root.iter("include")]
+    return [scene.parent / n for n in names if n]  # an absolute name stays itself
+
+
 def scene_hash(scene: Path) -> str:
-    """Hash of a scene file and its sidecar (what synthesis depends on)."""
+    """Hash of what synthesis depends on: the scene file, its sidecar and the files
+    the scene names (an edited mesh makes a new dataset)."""
     h = hashlib.sha256(scene.read_bytes())
     sidecar = scene.with_suffix(".toml")
     if sidecar.is_file():
         h.update(sidecar.read_bytes())
+    for path in referenced_files(scene):
+        if path.is_file():
+            h.update(hashlib.sha256(path.read_bytes()).digest())
     return h.hexdigest()[:16]
 
 

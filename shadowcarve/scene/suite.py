@@ -43,22 +43,38 @@ class SuiteEntry:
     """Key of :data:`PLACEMENTS`."""
     seed: int
     """Seed of the shape's parameters and the lights' azimuth."""
+    draw: int = 0
+    """Which draw of the suite the entry belongs to (:func:`suite`'s ``seed``)."""
 
     @property
     def name(self) -> str:
-        return f"{self.shape}_{'l1' if self.lights == 1 else f'l{self.lights}'}"
+        """``SHAPE_lN``, and ``_sK`` for draw ``K`` > 0: scene files, datasets and runs of
+        different draws never share a folder."""
+        name = f"{self.shape}_{'l1' if self.lights == 1 else f'l{self.lights}'}"
+        return name if self.draw == 0 else f"{name}_s{self.draw}"
 
     @property
     def category(self) -> str:
         return SHAPES[self.shape][0]
 
 
+#: Seeds of one draw's entries are ``DRAW_STRIDE * draw + i`` for the ``i``-th shape, so
+#: draws share no seed.
+DRAW_STRIDE = 1000
+
+
 def suite(seed: int = 0, lights=(1, SEVERAL)) -> list[SuiteEntry]:
     """Every shape, each with every number of lights in ``lights``; placements cycle
-    through low, high and behind in the shapes' order."""
+    through low, high and behind in the shapes' order.
+
+    ``seed`` picks the draw: 0 is the suite the defaults are chosen on; another draw
+    gives every shape new parameters and the lights new azimuths (same placements), a
+    check of the defaults on shapes they were not chosen on."""
+    if not 0 <= seed < 2**31 // DRAW_STRIDE:
+        raise ValueError(f"suite seed must be in [0, {2**31 // DRAW_STRIDE}), got {seed}")
     names = list(SHAPES)
     placements = list(PLACEMENTS)
-    return [SuiteEntry(name, n, placements[i % len(placements)], seed + i)
+    return [SuiteEntry(name, n, placements[i % len(placements)], DRAW_STRIDE * seed + i, seed)
             for i, name in enumerate(names) for n in lights]
 
 
