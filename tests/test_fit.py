@@ -73,17 +73,19 @@ def test_sphere_is_recovered(tmp_path):
     assert metrics["fit"]["mask_iou"] > 0.8
 
 
-@pytest.mark.parametrize(("cut", "area_step"), [
-    ("stage boundary", 0.0), ("mid-stage", None),
-    pytest.param("stage boundary", None, marks=pytest.mark.slow),
-    pytest.param("mid-stage", 0.0, marks=pytest.mark.slow)])
-def test_resume_gives_the_same_result(tiny, tmp_path, area_step, cut):
+@pytest.mark.parametrize(("cut", "area_step", "bias_max"), [
+    ("stage boundary", 0.0, 0.0), ("mid-stage", None, 0.0), ("stage boundary", 0.0, 12.0),
+    pytest.param("stage boundary", None, 0.0, marks=pytest.mark.slow),
+    pytest.param("mid-stage", 0.0, 0.0, marks=pytest.mark.slow)])
+def test_resume_gives_the_same_result(tiny, tmp_path, area_step, cut, bias_max):
     """A run interrupted (Ctrl-C) and resumed ends where an uninterrupted one does.
 
-    Without the surface-area step, node by node. With it (the default, ``None``),
+    Without the surface-area step, node by node, with the fixed and with the oblique
+    shadow bias (several lights' default; a bias that jumped with the density's
+    direction would send same-seed runs apart). With the step (the default, ``None``),
     same-seed runs are not bitwise stable (they end in one of two states 0.013 apart in
     raw value at a few dozen nodes), so only the result is compared there."""
-    cfg = shrunk("default")
+    cfg = merge(shrunk("default"), {"model": {"shadow_bias_max_voxels": bias_max}}, "test")
     if area_step is not None:
         cfg = merge(cfg, {"reg": {"area_step": area_step}}, "test")
     whole = run_fit(tiny, tmp_path / "whole", cfg, renders=False)
@@ -187,7 +189,8 @@ def test_presets_for_several_lights(tmp_path):
     assert (quick.data.min_image_size, quick8.data.min_image_size, quick8.model.supersample) == \
         (48, 96, 1)
     assert difference(several, one) == {"data.min_image_size": 96, "reg.area_step": 0.0,
-                                        "model.supersample": 1, "optim.shadow_tiles": 0.5}
+                                        "model.supersample": 1, "optim.shadow_tiles": 0.5,
+                                        "model.shadow_bias_max_voxels": 12.0}
     assert one.optim.shadow_tiles == 0.0
     assert quick8.stages == quick.stages and quick8.carve == quick.carve
     toml = tmp_path / "c.toml"

@@ -177,7 +177,7 @@ CONFIG_KEYS = {"": ["method", "shadow_test", "seed", "bounds", "bounds_from", "e
                "optim": ["rays_per_batch", "shadow_tiles", "lr_decay", "beta1", "beta2",
                          "init_opacity", "start"],
                "reg": ["tv", "area_step", "hull", "silhouette"],
-               "model": ["supersample", "shadow_bias_voxels"],
+               "model": ["supersample", "shadow_bias_voxels", "shadow_bias_max_voxels"],
                "mesh": ["surface_optical_depth", "smooth_pairs"],
                "evidence": ["prune", "min_pixels_per_frame"],
                "score": ["surface_samples", "iou_lattice"]}

@@ -124,9 +124,10 @@ def scene(res: int, seed: int):
     return DensityGrid(BOUNDS, res, raw.astype(np.float32)), mask
 
 
-@pytest.mark.parametrize("test", ["transmittance", "depth"])
+@pytest.mark.parametrize("test, bias_max", [("transmittance", 0.0), ("transmittance", 12.0),
+                                            ("depth", 0.0)])
 @pytest.mark.parametrize("name", ["point", "directional"])
-def test_sparse_prediction_and_gradients_equal_the_dense_ones(test, name):
+def test_sparse_prediction_and_gradients_equal_the_dense_ones(test, bias_max, name):
     import mitsuba as mi
 
     res = 8
@@ -134,7 +135,8 @@ def test_sparse_prediction_and_gradients_equal_the_dense_ones(test, name):
     occ = Occupancy.from_nodes(mask)
     assert 0.1 < occ.share < 0.9
     model = ShadowModel([LIGHTS[name]], [FLOOR], BOUNDS,
-                        ShadowConfig(test=test, beta=0.2, light_res_factor=3))
+                        ShadowConfig(test=test, beta=0.2, light_res_factor=3,
+                                     shadow_bias_max_voxels=bias_max))
     O, D, _, _ = camera_rays(res=20)
     target = mi.Float(np.random.default_rng(9).random(400).astype(np.float32))
     results = []

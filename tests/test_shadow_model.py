@@ -104,17 +104,27 @@ def test_shadow_gradients(test, name):
 
 
 def test_shadow_gradients_through_the_marched_grid():
-    """The fit's path: a coarse raw grid, marched post-activated at twice the resolution."""
+    """The fit's path: a coarse raw grid, marched post-activated at twice the resolution.
+
+    The gradient holds the oblique shadow bias fixed, so the finite differences do too:
+    the bias is that of the unperturbed grid."""
     import mitsuba as mi
 
-    from shadowcarve.fitting.config import PRESETS, shadow_config
+    from shadowcarve.fitting.config import resolve, shadow_config
 
     res = 4
     grid = DensityGrid(BOUNDS, res)
-    model = ShadowModel([LIGHTS["point"]], [FLOOR], BOUNDS, shadow_config(PRESETS["default"]))
+    model = ShadowModel([LIGHTS["point"]], [FLOOR], BOUNDS,
+                        shadow_config(resolve("default", lights=4)))
+    assert model.config.shadow_bias_max_voxels > model.config.shadow_bias_voxels
     O, D, _, _ = camera_rays(res=16)
     rng = np.random.default_rng(6)
     target = mi.Float(rng.random(16 * 16).astype(np.float32))
+    start = rng.normal(size=res**3) * 0.5 + 1.5
+    grid.raw = mi.Float(start.astype(np.float32))
+    frozen = mi.Float(np.asarray(grid.marched(2).sigma()))
+    model._node_bias = lambda view, sigma, *rest: ShadowModel._node_bias(model, view, frozen,
+                                                                         *rest)
 
     def loss(raw):
         grid.raw = raw
@@ -122,7 +132,7 @@ def test_shadow_gradients_through_the_marched_grid():
         pred = model.predict(view, view.sigma(), 0, O, D)
         return dr.sum(dr.square(pred.shadow - target))
 
-    grad = check_gradient(loss, rng.normal(size=res**3) * 0.5 + 1.5, eps=4e-2)
+    grad = check_gradient(loss, start, eps=4e-2)
     assert np.abs(grad).max() > 1e-4
 
 
@@ -136,3 +146,56 @@ def test_empty_scene_predicts_the_lit_floor():
         pred = model.predict(grid, grid.sigma(), 0, O, D)
     assert np.abs(np.asarray(pred.shadow)).max() < 1e-3
     assert np.abs(np.asarray(pred.opacity)).max() < 1e-3
+
+
+@pytest.mark.parametrize("angle, want", [(0.0, 4.0), (60.0, 8.0), (80.0, 12.0), (90.0, 12.0),
+                                         (91.4326, 8.0), (120.0, 4.0), (180.0, 4.0)])
+def test_shadow_bias_grows_as_a_lit_face_turns_from_the_light(angle, want):
+    """A dense half-space y < 0.5 lit by a directional light at ``angle`` from its outward
+    normal +y: the bias at the face's nodes is base / cos(angle), clipped at the maximum;
+    past the terminator it falls back to the base (half way at cos = -0.025); flat density
+    (deep inside, outside) keeps the base."""
+    import mitsuba as mi
+
+    from shadowcarve.elements import Light
+
+    res = 16
+    c = (np.arange(res) + 0.5) / res
+    y = np.broadcast_to(c[None, :, None], (res,) * 3)
+    sigma = np.clip((0.5 - y) * 320.0, 0.0, 40.0)  # a ramp two voxels wide, flat around
+    a = np.radians(angle)
+    light = Light(type="directional", direction=(-np.sin(a), -np.cos(a), 0.0))
+    config = ShadowConfig(shadow_bias_voxels=4.0, shadow_bias_max_voxels=12.0)
+    model = ShadowModel([light], [FLOOR], BOUNDS, config)
+    grid = DensityGrid(BOUNDS, res)
+    nodes = mi.UInt32(np.arange(res**3, dtype=np.uint32))
+    values = mi.Float(sigma.ravel().astype(np.float32))
+    bias = model._node_bias(grid, values, 0, grid.node_positions(), nodes)
+    bias = np.asarray(bias).reshape((res,) * 3) / grid.voxel_size
+    np.testing.assert_allclose(bias[:, [6, 7], :], want, rtol=1e-4)
+    flat = (np.arange(res) < 5) | (np.arange(res) > 8)
+    np.testing.assert_allclose(bias[:, flat, :], 4.0, rtol=1e-4)
+
+
+def test_shadow_bias_is_the_base_where_the_density_is_nearly_flat():
+    """Rounding noise in near-empty space must not pick an oblique bias."""
+    import mitsuba as mi
+
+    from shadowcarve.elements import Light
+
+    res = 8
+    noise = np.random.default_rng(3).normal(size=(res,) * 3) * 1e-6
+    light = Light(type="directional", direction=(-1.0, -0.05, 0.0))
+    model = ShadowModel([light], [FLOOR], BOUNDS, ShadowConfig(shadow_bias_max_voxels=12.0))
+    grid = DensityGrid(BOUNDS, res)
+    values = mi.Float((0.01 + noise.ravel()).astype(np.float32))
+    bias = np.asarray(model._node_bias(grid, values, 0, grid.node_positions(), None))
+    np.testing.assert_allclose(bias / grid.voxel_size, 4.0, rtol=1e-6)
+
+
+def test_uniform_shadow_bias_is_a_length():
+    model = ShadowModel([LIGHTS["point"]], [FLOOR], BOUNDS, ShadowConfig(shadow_bias_voxels=3.0,
+                                                                     shadow_bias_max_voxels=3.0))
+    grid = DensityGrid(BOUNDS, 8)
+    assert model._node_bias(grid, grid.sigma(), 0, grid.node_positions(), None) == \
+        pytest.approx(3.0 * grid.voxel_size)

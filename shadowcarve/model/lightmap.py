@@ -352,7 +352,7 @@ class DeepShadowMap:
                                               wrap_mode=dr.WrapMode.Clamp))
         return self
 
-    def coordinates(self, view: LightView, x, bias: float = 0.0):
+    def coordinates(self, view: LightView, x, bias=0.0):
         """Texture coordinates of world points in ``view``, whether the view owns them,
         and their distance from the light (along the view axis for a directional light)."""
         import mitsuba as mi
@@ -379,16 +379,18 @@ class DeepShadowMap:
         # Per view and per dataset, so opaque: one kernel serves every light.
         stored = stored_slices(view)
         scale = opaque_float(view.slices / ((r1 - r0) * stored))
-        offset, start = opaque_float(0.5 / stored), opaque_float(r0 + bias)
+        offset = opaque_float(0.5 / stored)
+        start = opaque_float(r0 + bias) if isinstance(bias, (int, float)) else \
+            opaque_float(r0) + bias
         coords = mi.Point3f(dr.fma(r - start, scale, offset), (u - u0) / (u1 - u0),
                             (v - v0) / (v1 - v0))
         return coords, own, r
 
-    def optical_depth(self, x, bias: float = 0.0):
+    def optical_depth(self, x, bias=0.0):
         """Optical depth from world points ``x`` (mi.Point3f) to the light; differentiable.
 
-        ``bias`` skips that much of the path next to ``x`` (a shadow-map bias):
-        without it a point just inside a dense surface would shadow itself.
+        ``bias`` (a length, or mi.Float per point) skips that much of the path next to
+        ``x`` (a shadow-map bias): without it a point just inside a dense surface would shadow itself.
         """
         import mitsuba as mi
 
@@ -398,7 +400,7 @@ class DeepShadowMap:
             tau += dr.select(own, tex.eval(coords)[0], 0.0)
         return tau
 
-    def visibility(self, x, bias: float = 0.0):
+    def visibility(self, x, bias=0.0):
         """``exp(-optical depth)``, times the cone of a spot light; differentiable."""
 
         vis = dr.exp(-self.optical_depth(x, bias))

@@ -1,7 +1,8 @@
 """The two shadow tests: predicted shadow masks from a density grid.
 
 (The transmittance test reads the light's visibility at a camera sample a short
-``shadow_bias_voxels`` toward the light, like a shadow map's depth bias.)
+``shadow_bias_voxels`` toward the light, like a shadow map's depth bias, longer where the
+density faces the light obliquely.)
 
 For a camera ray, the marcher gives the transmittance left at its end ``T`` and
 ``D = sum w_i t_i``. Where the ray then meets a known receiver (floor) at
@@ -37,12 +38,18 @@ import numpy as np
 
 from ..elements import Bounds, Light, Receiver
 from .grid import DensityGrid
-from .jit import point3, vector3
+from .jit import opaque_float, point3, vector3
 from .lightmap import DeepShadowMap, stored_slices
 from .march import march, occupied_part
 from .rays import box_interval, receiver_hit, segments
 
 SHADOW_TESTS = ("transmittance", "depth")
+
+#: A density ramp whose voxel optical depth changes by this much per voxel gets half the
+#: oblique bias; much fainter ramps (noise in near-empty space) keep the base bias.
+FAINT_RAMP = 0.01
+#: Beyond the terminator the oblique bias falls back to the base over this much of cos.
+AWAY_BAND = 0.05
 
 
 @dataclass(frozen=True)
@@ -65,6 +72,12 @@ class ShadowConfig:
     half-space seen and lit at equal angles, the composited visibility is 1/2 at
     any density; a short bias lets a lit face shadow itself through its own density
     ramp, which erodes lit faces as a fit goes on."""
+    shadow_bias_max_voxels: float = 0.0
+    """Transmittance test: the bias at a node whose density faces the light at angle theta
+    is ``shadow_bias_voxels / cos(theta)``, up to this many voxels; a light path crosses a
+    lit face's density ramp in ``1 / cos(theta)`` of its thickness. At
+    or below ``shadow_bias_voxels`` (the default, 0): the same bias everywhere. The gradient holds
+    the bias fixed, as it does a constant one."""
 
     def __post_init__(self):
         if self.test not in SHADOW_TESTS:
@@ -143,8 +156,7 @@ class ShadowModel:
         smap = self.shadow_map(light_index, grid).build(sigma, grid.res, occupancy)
         x_recv = dr.fma(direction, dr.select(hit, t_recv, 0.0), origin)
         if self.config.test == "transmittance":
-            bias = self.config.shadow_bias_voxels * grid.voxel_size
-            vis_nodes = self._node_visibility(smap, grid, bias, occupancy)
+            vis_nodes = self._node_visibility(smap, grid, sigma, light_index, occupancy)
             trans, depth, visible = march(sigma, seg, grid.res, vis=vis_nodes,
                                           max_count=max_count, occupancy=occupancy)
             v_recv = smap.visibility(x_recv) * self._facing(light_index, x_recv, normal, direction)
@@ -159,18 +171,55 @@ class ShadowModel:
         depth_out = depth + trans * dr.select(hit, t_recv, 0.0)
         return Prediction(shadow=shadow, opacity=1.0 - trans, depth=depth_out)
 
-    @staticmethod
-    def _node_visibility(smap: DeepShadowMap, grid: DensityGrid, bias: float, occupancy):
+    def _node_visibility(self, smap: DeepShadowMap, grid: DensityGrid, sigma, light_index,
+                         occupancy):
         """The light's visibility at the grid nodes; with an occupancy only at the corners
         of its occupied cells (the rest is never read), zero elsewhere."""
         import mitsuba as mi
 
+        nodes = None if occupancy is None else occupancy.nodes
+        x = grid.node_positions(nodes)
+        vis = smap.visibility(x, self._node_bias(grid, sigma, light_index, x, nodes))
         if occupancy is None:
-            return smap.visibility(grid.node_positions(), bias)
-        vis = dr.zeros(mi.Float, grid.res**3)
-        dr.scatter(vis, smap.visibility(grid.node_positions(occupancy.nodes), bias),
-                   occupancy.nodes)
-        return vis
+            return vis
+        out = dr.zeros(mi.Float, grid.res**3)
+        dr.scatter(out, vis, occupancy.nodes)
+        return out
+
+    def _node_bias(self, grid: DensityGrid, sigma, light_index: int, x, nodes):
+        """Shadow bias (world length) at nodes ``nodes`` (all when None) at positions
+        ``x``: ``shadow_bias_voxels / cos(theta)`` clipped to ``shadow_bias_max_voxels``,
+        theta between the light and the density's outward normal (detached central
+        differences); the base bias on faces turned away from the light (past a band
+        ``AWAY_BAND`` wide in cos) and, blended, where the gradient is faint.
+
+        Continuous in ``sigma``, so that the parallel sums' rounding, which differs from
+        run to run, cannot flip a node's bias and send same-seed fits apart.
+        """
+        import mitsuba as mi
+
+        cfg = self.config
+        base = cfg.shadow_bias_voxels * grid.voxel_size
+        if cfg.shadow_bias_max_voxels <= cfg.shadow_bias_voxels:
+            return base
+        idx = dr.arange(mi.UInt32, grid.res**3) if nodes is None else nodes
+        gradient = _density_gradient(dr.detach(sigma), grid, idx)
+        light = self.lights[light_index]
+        if light.type == "directional":
+            to_light = -vector3(light.direction)
+        else:
+            to_light = point3(light.position) - x
+        norm = dr.norm(gradient)
+        cos = -dr.dot(gradient, dr.normalize(to_light)) / dr.maximum(norm, 1e-30)
+        ratio = opaque_float(cfg.shadow_bias_max_voxels / cfg.shadow_bias_voxels)
+        oblique = dr.minimum(1.0 / dr.maximum(dr.abs(cos), 1e-6), ratio)
+        # Faces turned away keep the base bias (their own body shadows them); the
+        # oblique bias falls to it over the first AWAY_BAND of cos beyond the terminator.
+        oblique = 1.0 + (oblique - 1.0) * dr.clip(1.0 + cos * (1.0 / AWAY_BAND), 0.0, 1.0)
+        # The change of one voxel's optical depth across one voxel, against FAINT_RAMP.
+        ramp = norm * opaque_float(grid.voxel_size**2 / FAINT_RAMP)
+        weight = dr.square(ramp) / (1.0 + dr.square(ramp))
+        return opaque_float(base) * (1.0 + weight * (oblique - 1.0))
 
     def _facing(self, light_index: int, x, normal, view_dir):
         """1 where the receiver is lit from the camera's side of it, else 0."""
@@ -222,3 +271,21 @@ class ShadowModel:
                           r1 + 1e4 * self.diagonal)
         dist = dr.block_sum((trans - nxt) * r_mid, stored) + last * r_end
         return mi.Texture2f(mi.TensorXf(dist, shape=(view.res, view.res, 1)))
+
+
+def _density_gradient(sigma, grid: DensityGrid, idx):
+    """Central differences of the node values ``sigma`` at nodes ``idx`` (one-sided at
+    the box's faces), per world length: mi.Vector3f in world axes (x, y, z)."""
+    import mitsuba as mi
+
+    res = grid.res
+    spacing = grid.extent / res
+    grad = []
+    for axis, stride in enumerate((1, res, res * res)):
+        i = (idx // stride) % res
+        lo = dr.select(i > 0, idx - stride, idx)
+        hi = dr.select(i + 1 < res, idx + stride, idx)
+        width = mi.Float(dr.select(i > 0, 1, 0) + dr.select(i + 1 < res, 1, 0))
+        diff = dr.gather(mi.Float, sigma, hi) - dr.gather(mi.Float, sigma, lo)
+        grad.append(diff / (dr.maximum(width, 1.0) * opaque_float(float(spacing[axis]))))
+    return mi.Vector3f(*grad)
