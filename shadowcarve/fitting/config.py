@@ -235,7 +235,7 @@ PRESETS: dict[str, FitConfig] = {
 #: finer images give a finer shape, the surface-area step only biases it, and the grid
 #: can be marched as it is; with one light the step is what keeps the shape solid. On the
 #: grid as it is, a face lit obliquely shadows itself through its density ramp, whose
-#: slanted depth along the light grows as 1 / |cos(theta)|, so the shadow bias grows with
+#: slanted depth along the light grows as 1 / cos(theta), so the shadow bias grows with
 #: it (up to 12 voxels, 70 degrees). The shadow tiles and the bias were chosen on the
 #: four-light validation suite (docs/validation.md).
 SEVERAL_LIGHTS = {"data": {"min_image_size": 96}, "reg": {"area_step": 0.0},

@@ -390,7 +390,8 @@ class DeepShadowMap:
         """Optical depth from world points ``x`` (mi.Point3f) to the light; differentiable.
 
         ``bias`` (a length, or mi.Float per point) skips that much of the path next to
-        ``x`` (a shadow-map bias): without it a point just inside a dense surface would shadow itself.
+        ``x`` (a shadow-map bias): without it a point just inside a dense surface would
+        shadow itself.
         """
         import mitsuba as mi
 

@@ -75,8 +75,8 @@ class ShadowConfig:
     shadow_bias_max_voxels: float = 0.0
     """Transmittance test: the bias at a node whose density faces the light at angle theta
     is ``shadow_bias_voxels / cos(theta)``, up to this many voxels; a light path crosses a
-    lit face's density ramp in ``1 / cos(theta)`` of its thickness. At
-    or below ``shadow_bias_voxels`` (the default, 0): the same bias everywhere. The gradient holds
+    lit face's density ramp in ``1 / cos(theta)`` of its thickness. At or below
+    ``shadow_bias_voxels`` (the default, 0): the same bias everywhere. The gradient holds
     the bias fixed, as it does a constant one."""
 
     def __post_init__(self):
@@ -204,13 +204,9 @@ class ShadowModel:
             return base
         idx = dr.arange(mi.UInt32, grid.res**3) if nodes is None else nodes
         gradient = _density_gradient(dr.detach(sigma), grid, idx)
-        light = self.lights[light_index]
-        if light.type == "directional":
-            to_light = -vector3(light.direction)
-        else:
-            to_light = point3(light.position) - x
         norm = dr.norm(gradient)
-        cos = -dr.dot(gradient, dr.normalize(to_light)) / dr.maximum(norm, 1e-30)
+        to_light = dr.normalize(self._to_light(light_index, x))
+        cos = -dr.dot(gradient, to_light) / dr.maximum(norm, 1e-30)
         ratio = opaque_float(cfg.shadow_bias_max_voxels / cfg.shadow_bias_voxels)
         oblique = dr.minimum(1.0 / dr.maximum(dr.abs(cos), 1e-6), ratio)
         # Faces turned away keep the base bias (their own body shadows them); the
@@ -221,14 +217,17 @@ class ShadowModel:
         weight = dr.square(ramp) / (1.0 + dr.square(ramp))
         return opaque_float(base) * (1.0 + weight * (oblique - 1.0))
 
+    def _to_light(self, light_index: int, x):
+        """From points ``x`` toward light ``light_index`` (not normalised)."""
+        light = self.lights[light_index]
+        if light.type == "directional":
+            return -vector3(light.direction)
+        return point3(light.position) - x
+
     def _facing(self, light_index: int, x, normal, view_dir):
         """1 where the receiver is lit from the camera's side of it, else 0."""
 
-        light = self.lights[light_index]
-        if light.type == "directional":
-            to_light = -vector3(light.direction)
-        else:
-            to_light = point3(light.position) - x
+        to_light = self._to_light(light_index, x)
         same_side = dr.dot(normal, to_light) * dr.dot(normal, -view_dir) > 0
         return dr.select(same_side, 1.0, 0.0)
 
