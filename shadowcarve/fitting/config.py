@@ -140,12 +140,11 @@ class ModelConfig:
                                       metadata=_range(0.0, 64.0))
     """Transmittance test: light path skipped next to a camera sample, in voxels of the
     fit's grid (``model.shadow.ShadowConfig``, whose default this is)."""
-    shadow_bias_max_voxels: float = field(default=ShadowConfig.shadow_bias_max_voxels,
-                                          metadata=_range(0.0, 64.0))
+    shadow_bias_max_voxels: float = field(default=12.0, metadata=_range(0.0, 64.0))
     """The longest bias, in voxels of the fit's grid, that a node gets where its density
-    faces the light obliquely (``shadow_bias_voxels / cos(theta)``, clipped here); at or
-    below ``shadow_bias_voxels`` (the default, 0; 12 with several lights): the same bias
-    at every node."""
+    faces the light obliquely (``shadow_bias_voxels / cos(theta)``, clipped here: 12 is
+    70 degrees): a light path crosses a lit face's density ramp over ``1 / cos(theta)``
+    of its thickness. At or below ``shadow_bias_voxels``: the same bias at every node."""
     sparse: str = field(default="auto", metadata=_range(choices=("auto", "always", "never")))
     """March only the cells that can hold density (``model/occupancy.py``): rays skip the
     empty space before and after them, light rays also stop where they turn opaque, and
@@ -233,14 +232,10 @@ PRESETS: dict[str, FitConfig] = {
 #: What every preset changes when the dataset has several lights (before the ``--config``
 #: file and the flags, which still override it). Several lights pin the shape down, so
 #: finer images give a finer shape, the surface-area step only biases it, and the grid
-#: can be marched as it is; with one light the step is what keeps the shape solid. On the
-#: grid as it is, a face lit obliquely shadows itself through its density ramp, whose
-#: slanted depth along the light grows as 1 / cos(theta), so the shadow bias grows with
-#: it (up to 12 voxels, 70 degrees). The shadow tiles and the bias were chosen on the
-#: four-light validation suite (docs/validation.md).
+#: can be marched as it is; with one light the step is what keeps the shape solid. The
+#: shadow tiles were chosen on the four-light validation suite (docs/validation.md).
 SEVERAL_LIGHTS = {"data": {"min_image_size": 96}, "reg": {"area_step": 0.0},
-                  "model": {"supersample": 1, "shadow_bias_max_voxels": 12.0},
-                  "optim": {"shadow_tiles": 0.5}}
+                  "model": {"supersample": 1}, "optim": {"shadow_tiles": 0.5}}
 
 
 def shadow_config(cfg: FitConfig, samples_per_voxel: float | None = None):

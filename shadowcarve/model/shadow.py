@@ -76,7 +76,8 @@ class ShadowConfig:
     """Transmittance test: the bias at a node whose density faces the light at angle theta
     is ``shadow_bias_voxels / cos(theta)``, up to this many voxels; a light path crosses a
     lit face's density ramp in ``1 / cos(theta)`` of its thickness. At or below
-    ``shadow_bias_voxels`` (the default, 0): the same bias everywhere. The gradient holds
+    ``shadow_bias_voxels`` (the default here, 0; a fit's is 12,
+    ``fitting.config.ModelConfig``): the same bias everywhere. The gradient holds
     the bias fixed, as it does a constant one."""
 
     def __post_init__(self):
