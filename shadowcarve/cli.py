@@ -120,12 +120,12 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
         def on_stage(k, stage):
             stop.check()
-            tasks[k] = bar.add_task(f"stage {k + 1}/{len(cfg.stages)} {stage.resolution}³ "
-                                    f"σ={stage.sigma_px:g}px", total=stage.iterations, loss="-")
+            tasks[k] = bar.add_task(f"stage {k + 1} {stage.label}", total=stage.iterations,
+                                    loss="-")
 
         def on_step(k, i, record):
             stop.check()
-            if i % 5 == 0 or i + 1 == cfg.stages[k].iterations:
+            if i % 5 == 0 or i + 1 == bar.tasks[tasks[k]].total:
                 bar.update(tasks[k], completed=i + 1, loss=f"{record['mask_loss']:.4f}")
 
         try:
@@ -262,7 +262,9 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--config", help="TOML file overriding the preset (see docs/fit.md)")
     fit.add_argument("--resume", action="store_true",
                      help="continue an interrupted run in --out from its last finished stage")
-    fit.add_argument("--method", choices=("fit", "carve"), help="optimise, or carve only")
+    fit.add_argument("--method", choices=("auto", "fit", "depth_map", "carve"),
+                     help="optimise a density grid, the one camera's depth map, or carve only "
+                          "(default auto: depth_map for a relief seen from above, else fit)")
     fit.add_argument("--shadow-test", choices=("depth", "transmittance"),
                      help="the forward model's shadow test (default transmittance)")
     fit.add_argument("--seed", type=int, help="random seed of batches and jitter")

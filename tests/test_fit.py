@@ -326,6 +326,9 @@ def test_batched_prediction_and_targets_match_one_at_a_time(tmp_path):
     ({"bounds": [[0, 0, 0], [1, -1, 1]]}, "bounds must be"),
     ({"mesh": {"source": "nodes"}}, "unknown key"),
     ({"data": 3}, "data must be a table"),
+    ({"depth_map": {"stages": [{"node_px": 4.0, "iterations": 5, "tau": 0.1}]}},
+     r"depth_map.stages\[0\] needs \['sigma_px'\]"),
+    ({"depth_map": {"stages": {"node_px": 4.0}}}, "depth_map.stages must be a list"),
 ])
 def test_config_values_are_checked_against_their_fields(overrides, message):
     with pytest.raises(ShadowcarveError, match=message) as caught:
@@ -336,3 +339,20 @@ def test_config_values_are_checked_against_their_fields(overrides, message):
 def test_ints_are_taken_where_floats_are_expected():
     cfg = merge(PRESETS["quick"], {"optim": {"init_opacity": 0}, "reg": {"tv": 0}}, "here")
     assert cfg.optim.init_opacity == 0.0 and isinstance(cfg.reg.tv, float)
+
+
+def test_depth_map_settings_survive_the_run_folder(tmp_path):
+    from shadowcarve.fitting.config import load_toml, save_toml
+
+    stages = [{"node_px": 4.0, "iterations": 7, "tau": 0.1, "sigma_px": 1.0, "samples": 32}]
+    cfg = merge(PRESETS["quick"], {"method": "depth_map", "depth_map": {"stages": stages}},
+                "here")
+    save_toml(cfg, tmp_path / "config.toml")
+    again = merge(PRESETS["quick"], load_toml(tmp_path / "config.toml"), "file")
+    assert again == cfg and again.depth_map.stages[0].iterations == 7
+
+
+def test_depth_map_needs_one_camera(tiny, tmp_path):
+    cfg = merge(shrunk("quick"), {"method": "depth_map"}, "test")
+    with pytest.raises(DatasetError, match="needs one camera"):
+        run_fit(tiny, tmp_path / "run", cfg, renders=False)

@@ -15,6 +15,7 @@ from .conftest import REPO
 def load(name):
     spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up while they are built
     spec.loader.exec_module(module)
     return module
 
@@ -198,3 +199,19 @@ def test_normal_error_floor_of_a_plane_is_zero_and_a_step_is_found():
     marked = floor.step_pixels(step)
     assert marked[:, 14:18].all() and not marked[:, :13].any() and not marked[:, 19:].any()
     assert floor.coarsened(step, 2).shape == step.shape
+
+
+def test_overhead_table_has_a_row_per_entry_and_the_mean_and_worst():
+    overhead = load("validate_overhead")
+    entries = [overhead.Relief(0), overhead.Relief(1)]
+    runs = [{"method": "depth_map", "time": {"total_s": t}, "carve": {"volumetric_iou": 0.1},
+             "fit": {"volumetric_iou": iou, "fscore": 0.5, "mask_iou": 0.8},
+             "view": {name: {"depth_error": d, "normal_error_deg": n}
+                      for name, d, n in (("fit", d, n), ("carve", 0.5, 30.0),
+                                         ("flat floor", 0.6, 40.0))}}
+            for t, iou, d, n in ((10.0, 0.2, 0.1, 10.0), (30.0, 0.4, 0.3, 20.0))]
+    lines = overhead.rows_table(list(zip(entries, runs))).splitlines()
+    assert len(lines) == 2 + 2 + 2
+    assert lines[2].startswith("| relief_0 | depth_map | 0.100 / 0.500 / 0.600 | 10.0 / 30.0")
+    assert "| **mean** | | 0.200 / 0.500 / 0.600 | 15.0 / 30.0 / 40.0 | 0.300 / 0.100" in lines[4]
+    assert "| **worst** | | 0.300 / 0.500 / 0.600 | 20.0 / 30.0 / 40.0 | 0.200 / 0.100" in lines[5]

@@ -72,3 +72,36 @@ def test_a_written_entry_is_an_ordinary_scene(tmp_path):
     assert len(scene.lights) == SEVERAL
     assert len(scene.cameras) == 3
     assert write_suite_scene(entry, tmp_path) == xml  # a cache: written once
+
+
+def test_overhead_and_relief_scenes_are_seen_from_straight_above(tmp_path):
+    """The overhead variant: one camera looking straight down, OVERHEAD_LIGHTS lights at
+    their elevations; a relief has no floor, so ``auto`` fits its depth map."""
+    from types import SimpleNamespace
+
+    from shadowcarve.fitting.config import PRESETS
+    from shadowcarve.fitting.pipeline import resolved_method
+    from shadowcarve.scene.overhead import (
+        OVERHEAD_ELEVATIONS,
+        OVERHEAD_LIGHTS,
+        overhead_light_positions,
+        relief_mesh,
+        write_overhead_scene,
+        write_relief_scene,
+    )
+
+    lights = overhead_light_positions(3, np.zeros(3))
+    elevation = np.degrees(np.arcsin(lights[:, 1] / np.linalg.norm(lights, axis=1)))
+    assert len(lights) == OVERHEAD_LIGHTS
+    assert np.allclose(np.sort(elevation), np.linspace(*OVERHEAD_ELEVATIONS, OVERHEAD_LIGHTS))
+    assert relief_mesh(np.random.default_rng(0)).is_watertight
+    entry = suite(0, (1,))[0]
+    for xml, floor in ((write_overhead_scene(entry, tmp_path), True),
+                       (write_relief_scene(0, tmp_path), False)):
+        scene = load_scene(xml)
+        assert len(scene.cameras) == 1 and bool(scene.receivers) == floor
+        c2w = scene.cameras[0].c2w
+        assert np.allclose(-c2w[:3, 2], [0, -1, 0], atol=1e-6)
+        frames = SimpleNamespace(cameras=np.stack([c2w]))
+        assert resolved_method(PRESETS["default"], frames, scene.receivers) == \
+            ("fit" if floor else "depth_map")

@@ -77,6 +77,11 @@ class Stage:
                                      metadata=_range(0.1, 64.0))
     """Camera and light samples per voxel length along a ray (training and evaluation)."""
 
+    @property
+    def label(self) -> str:
+        """What the progress bar shows."""
+        return f"{self.resolution}³ σ={self.sigma_px:g}px"
+
 
 @dataclass(frozen=True)
 class OptimConfig:
@@ -188,11 +193,69 @@ class ScoreConfig:
 
 
 @dataclass(frozen=True)
+class DepthStage:
+    """One stage of the depth-map fit (``fitting/depth_map.py``)."""
+
+    node_px: float = field(metadata=_range(0.25, 64.0))
+    """Spacing of the depth map's nodes, in view pixels."""
+    iterations: int = field(metadata=_range(0))
+    """Optimiser steps."""
+    tau: float = field(metadata=_range(1e-4, 10.0))
+    """Softness of the horizon test, in units of slope (``model/depthmap.py``)."""
+    sigma_px: float = field(metadata=_range(0.0))
+    """Width of the signed-distance smoothing of the target masks, in view pixels."""
+    samples: int = field(default=128, metadata=_range(2, 4096))
+    """Samples along each ray to the light."""
+
+    @property
+    def label(self) -> str:
+        """What the progress bar shows."""
+        return f"depth map, nodes {self.node_px:g} px apart, σ={self.sigma_px:g}px"
+
+
+@dataclass(frozen=True)
+class DepthMapConfig:
+    """The fit of one camera's depth map (``method = "depth_map"``)."""
+
+    stages: tuple[DepthStage, ...] = (
+        DepthStage(8.0, 300, 0.1, 2.0, 128), DepthStage(4.0, 300, 0.05, 1.0, 192),
+        DepthStage(2.0, 300, 0.03, 0.5, 256), DepthStage(1.0, 300, 0.02, 0.5, 384))
+    """The coarse-to-fine schedule."""
+    lr: float = field(default=0.02, metadata=_range(1e-9))
+    """Adam's step in heights (shares of the depth range) at the first stage; each stage's
+    is scaled by its node spacing, so a step changes slopes alike at every stage."""
+    lr_decay: float = field(default=0.1, metadata=_range(1e-6, 1.0))
+    """Learning-rate factor reached at the end of each stage (linear decay)."""
+    beta1: float = field(default=0.9, metadata=_range(0.0, 0.999999))
+    """Adam's first-moment decay."""
+    beta2: float = field(default=0.99, metadata=_range(0.0, 0.999999))
+    """Adam's second-moment decay."""
+    area_step: float = field(default=0.0, metadata=_range(0.0))
+    """Size of a plain-gradient step down the surface's area after each Adam step, as a
+    fraction of the learning rate where the area's gradient is at its RMS (as
+    ``reg.area_step``): a lit surface is only bounded in slope by the masks (steeper than
+    the light it would shadow itself), and among the surfaces they allow this prefers the
+    least area; flat parts do not move."""
+    finest_from_masks: bool = True
+    """Skip the stages whose nodes are closer than the working pixel the masks call for
+    (``data.max_thin_fraction``'s rule, ``frames.working_width`` from 32 px up): nodes
+    finer than the masks' thinnest parts fit their pixels' aliasing, not the surface."""
+    lights_per_step: int = field(default=2, metadata=_range(1))
+    """Training frames (each all its pixels) per step."""
+    mesh_resolution: int = field(default=128, metadata=_range(8, 512))
+    """Lattice nodes per axis the solid under the surface is meshed and voxelised on."""
+
+
+@dataclass(frozen=True)
 class FitConfig:
     """Everything a fit needs."""
 
-    method: str = field(default="fit", metadata=_range(choices=("fit", "carve")))
-    """``fit`` (optimise) or ``carve`` (conservative carving only)."""
+    method: str = field(default="auto",
+                        metadata=_range(choices=("auto", "fit", "depth_map", "carve")))
+    """``fit`` (optimise a density grid), ``depth_map`` (optimise the one camera's depth
+    map, ``fitting/depth_map.py``), ``carve`` (conservative carving only) or ``auto``:
+    ``depth_map`` for a relief (one camera looking straight down, no floor;
+    ``pipeline.resolved_method``), else ``fit``."""
     shadow_test: str = field(default="transmittance",
                              metadata=_range(choices=("transmittance", "depth")))
     """``transmittance`` or ``depth`` (the seed's test)."""
@@ -211,6 +274,7 @@ class FitConfig:
     mesh: MeshConfig = field(default_factory=MeshConfig)
     evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
     score: ScoreConfig = field(default_factory=ScoreConfig)
+    depth_map: DepthMapConfig = field(default_factory=DepthMapConfig)
     stages: tuple[Stage, ...] = ()
     """The coarse-to-fine schedule."""
     eval_every: int = field(default=0, metadata=_range(0))
@@ -304,10 +368,11 @@ def _from_dict(cls, data, where: str):
         kind, name = hints[key], f"{where}.{key}" if where else key
         if dataclasses.is_dataclass(kind):
             values[key] = _from_dict(kind, value, name)
-        elif key == "stages":
+        elif typing.get_origin(kind) is tuple and dataclasses.is_dataclass(typing.get_args(kind)[0]):
             if not isinstance(value, (list, tuple)):
                 raise ValueError(f"{name} must be a list of tables")
-            values[key] = tuple(_from_dict(Stage, s, f"{name}[{i}]") for i, s in enumerate(value))
+            item = typing.get_args(kind)[0]
+            values[key] = tuple(_from_dict(item, s, f"{name}[{i}]") for i, s in enumerate(value))
         elif key == "bounds":
             values[key] = _check_bounds(name, value)
         else:
@@ -345,7 +410,7 @@ def merge(base: FitConfig, overrides: dict, where: str) -> FitConfig:
             merged[key] = value
     try:
         cfg = _from_dict(FitConfig, merged, "")
-        if cfg.method == "fit" and not cfg.stages:
+        if cfg.method in ("auto", "fit") and not cfg.stages:
             raise ValueError("a fit needs at least one stage")
         return cfg
     except (TypeError, ValueError) as exc:

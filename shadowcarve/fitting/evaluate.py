@@ -137,6 +137,8 @@ class RunMetrics:
     fit started (``start``: ``hull`` or ``empty``, what ``optim.start = "auto"`` chose)."""
     view: dict | None = None
     """Depth and normal errors from a ground-truth view (``view_metrics``), per mesh."""
+    depth_map: dict | None = None
+    """A depth-map fit's ``node_px`` per stage that ran (``depth_map.used_stages``)."""
     undetermined: dict | None = None
     """How much of the open space the result leaves empty (``evidence.undetermined``)."""
     input: str | None = None

@@ -13,12 +13,13 @@ from . import report
 from .config import save_toml
 from .evaluate import RunMetrics, predict_frame
 from .evidence import undetermined
+from .view_metrics import has_view_truth, view_metrics
 
 
-def write_history(path: Path, trainer) -> None:
-    """``metrics.jsonl``: one line per step and per evaluation."""
-    lines = [json.dumps({"kind": "step", **rec}) for rec in trainer.history.steps]
-    lines += [json.dumps({"kind": "eval", **rec}) for rec in trainer.history.evals]
+def write_history(path: Path, history) -> None:
+    """``metrics.jsonl``: one line per step and per evaluation (a ``trainer.History``)."""
+    lines = [json.dumps({"kind": "step", **rec}) for rec in history.steps]
+    lines += [json.dumps({"kind": "eval", **rec}) for rec in history.evals]
     write_atomic(path, "\n".join(lines) + "\n")
 
 
@@ -26,13 +27,17 @@ def write_run(state, metrics: RunMetrics, out, renders: bool = True) -> None:
     """Everything a finished fit leaves in ``out``.
 
     ``mesh.ply`` and ``carve_mesh.ply``, ``density.npz`` (raw values, extinction, the mesh's
-    level) and ``density.vol`` (the marched field as a Mitsuba grid volume),
+    level) and ``density.vol`` (the marched field as a Mitsuba grid volume; for a depth-map
+    fit the solid under it), ``depth_map.npz`` (a depth-map fit's z-depth per view pixel
+    and its nodes),
     ``config.toml``, ``metrics.json``, ``metrics.jsonl`` and ``report.md``; with
     ``renders``, also the plots and pyvista renders the report shows.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     fitted = state.trainer is not None
+    history = state.trainer.history if fitted else \
+        state.depth.history if state.depth is not None else None
     write_mesh_atomic(state.mesh, out / "mesh.ply")
     write_mesh_atomic(state.carve_mesh, out / "carve_mesh.ply")
     np.savez(out / "density.npz", sigma=state.grid.sigma_numpy(), raw=np.asarray(state.grid.raw),
@@ -41,41 +46,57 @@ def write_run(state, metrics: RunMetrics, out, renders: bool = True) -> None:
              supersample=state.cfg.model.supersample if fitted else 1)
     view = state.evaluator.view(state.grid) if fitted else state.grid
     view.write_vol(out / "density.vol")
+    if state.depth is not None:
+        d = state.depth
+        np.savez(out / "depth_map.npz", z_depth=d.z_depth(), theta=d.theta,
+                 u_range=d.grid.u_range, v_range=d.grid.v_range, near=d.grid.near,
+                 far=d.grid.far, c2w=d.grid.c2w)
     save_toml(state.cfg, out / "config.toml")
-    if fitted:
-        write_history(out / "metrics.jsonl", state.trainer)
+    if history is not None:
+        write_history(out / "metrics.jsonl", history)
     images = []
     if renders:
-        images = _figures(state, view, out)
+        images = _figures(state, view, out, history)
     numbers = metrics.to_json()
     write_atomic(out / "metrics.json", json.dumps(numbers, indent=1))
     report.write_report(out / "report.md", numbers, (out / "config.toml").read_text(), images)
 
 
-def _figures(state, view, out: Path) -> list[str]:
+def _figures(state, view, out: Path, history) -> list[str]:
     """The report's pictures; returns their names."""
-    ev, ds, fitted = state.evaluator, state.dataset, state.trainer is not None
-    if fitted:
-        report.plot_history(state.trainer.history, out / "loss.png")
-    rows = []
-    for i in [int(i) for i in np.flatnonzero(state.frames.heldout)][:4]:
-        rows.append((f"frame {i}", [ds.mask(i).astype(float),
-                                    predict_frame(ev.model(fitted), view, ds, i),
-                                    predict_frame(ev.model(False), state.carve_grid, ds, i)]))
+    ev, ds, depth = state.evaluator, state.dataset, state.depth
+    fitted = state.trainer is not None
+    if history is not None:
+        report.plot_history(history, out / "loss.png")
+    heldout = [int(i) for i in np.flatnonzero(state.frames.heldout)][:4]
+    if depth is not None and heldout:
+        from .depth_map import predicted_masks
+
+        fit_masks = list(predicted_masks(depth, depth.frames, depth.lights,
+                                         np.array(heldout), depth.stages[-1]))
+    else:
+        fit_masks = [predict_frame(ev.model(fitted), view, ds, i) for i in heldout]
+    rows = [(f"frame {i}", [ds.mask(i).astype(float), pred.astype(float),
+                            predict_frame(ev.model(False), state.carve_grid, ds, i)])
+            for i, pred in zip(heldout, fit_masks)]
     if rows:
-        report.mask_panel(rows, ["target", "fit" if fitted else "carve", "carving"],
+        report.mask_panel(rows, ["target", "fit" if state.fitted else "carve", "carving"],
                           out / "masks.png")
     meshes = [("ground truth", state.gt)] if state.gt is not None else []
-    meshes += [("fit", state.mesh)] if fitted else []
+    meshes += [("fit", state.mesh)] if state.fitted else []
     meshes += [("carving", state.carve_mesh)]
     report.render_meshes(meshes, out / "meshes.png")
     if fitted:
         undetermined(state.open_space, view.sigma_numpy() >= ev.level(state.grid),
                      out / "undetermined.png")
-    if ds.view_gt is not None:
-        from .view_metrics import view_metrics
+    elif depth is not None:
+        from .depth_map import nearest_resampled
 
-        view_metrics(ds, {"fit": state.mesh, "carve": state.carve_mesh, "flat floor": None},
-                     out / "view.png")
+        undetermined(nearest_resampled(state.open_space, state.grid.res),
+                     state.grid.sigma_numpy() > 0, out / "undetermined.png")
+    if has_view_truth(ds, state.gt, len(state.frames.cameras)):
+        fit = depth.z_depth() if depth is not None else state.mesh
+        view_metrics(ds, {"fit": fit, "carve": state.carve_mesh, "flat floor": None},
+                     out / "view.png", gt_mesh=state.gt)
     return [n for n in ("loss.png", "masks.png", "meshes.png", "undetermined.png", "view.png")
             if (out / n).is_file()]

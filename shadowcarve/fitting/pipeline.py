@@ -24,6 +24,7 @@ from ..errors import DatasetError
 from ..model.grid import DensityGrid
 from .carve import OPAQUE_PER_VOXEL, carve
 from .config import FitConfig, save_toml
+from .depth_map import DepthMapResult, as_density, fit_depth_map, mesh_of, nearest_resampled
 from .evaluate import Evaluator, Metrics, RunMetrics
 from .evidence import TrainingError, prune_unsupported, undetermined
 from .frames import FrameSet, load_frames
@@ -33,7 +34,8 @@ from .runs import CHECKPOINT, check_resume, run_stamp
 
 #: A carved hull must cast this share of the observed shadows for the fit to stay in it.
 HULL_MIN_RECALL = 0.9
-from .trainer import Trainer
+from .trainer import MAX_HULL_SHARE, Trainer
+from .view_metrics import has_view_truth, view_metrics
 
 
 @dataclass
@@ -65,6 +67,15 @@ class FitState:
     ``optim.start`` made it ``start`` (``hull`` or ``empty``)."""
     times: dict = field(default_factory=dict)
     """``carve_s`` and ``stages_s``."""
+    method: str = "fit"
+    """What ran: ``fit``, ``depth_map`` or ``carve`` (``auto`` resolved)."""
+    depth: DepthMapResult | None = None
+    """The fitted depth map (``method = "depth_map"``)."""
+
+    @property
+    def fitted(self) -> bool:
+        """Whether the result was optimised (not carving alone)."""
+        return self.method != "carve"
 
     @property
     def open_space(self) -> np.ndarray:
@@ -177,9 +188,12 @@ def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
                      carve_mesh, evaluator, gt, times={"carve_s": time.perf_counter() - t0,
                                                        "stages_s": []})
     state.hull_check = check
-    if cfg.method == "carve":
+    state.method = resolved_method(cfg, frames, dataset.receivers)
+    if state.method == "carve":
         state.grid, state.mesh = state.carve_grid, carve_mesh
         return state
+    if state.method == "depth_map":
+        return fit_view_depth(state, on_stage, on_step)
     trainer = Trainer(frames, dataset.lights, dataset.receivers, bounds, cfg,
                       hull if state.hull_check["trusted"] else np.ones_like(hull),
                       evaluate=evaluator)
@@ -200,6 +214,69 @@ def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
     state.grid = trainer.grid
     state.mesh = evaluator.mesh(state.grid)
     return state
+
+
+#: ``method = "auto"`` fits a depth map when the one camera's axis is within this many
+#: degrees of a box axis and no floor is seen (a relief, docs/fit.md).
+LOOKS_DOWN_DEG = 10.0
+
+
+def resolved_method(cfg: FitConfig, frames: FrameSet, receivers) -> str:
+    """``cfg.method`` with ``auto`` decided by the data: ``depth_map`` for a relief (one
+    camera looking straight down at a surface that fills its view, no floor: every pixel
+    sees the one surface there is, and a density box has no floor to stand it on), else
+    ``fit``. On objects standing on a floor the density fit did better on the generated
+    overhead scenes (docs/validation.md), and an oblique camera sees an object's front
+    only, where the density fit lets the shadows shape its back."""
+    if cfg.method != "auto":
+        if cfg.method == "depth_map" and len(frames.cameras) != 1:
+            raise DatasetError(f"method 'depth_map' needs one camera; the dataset has "
+                               f"{len(frames.cameras)}")
+        return cfg.method
+    return "depth_map" if len(frames.cameras) == 1 and not receivers and \
+        looks_down(frames.cameras[0], receivers) else "fit"
+
+
+def looks_down(c2w: np.ndarray, receivers) -> bool:
+    """Whether a camera's axis is within :data:`LOOKS_DOWN_DEG` of the first receiver's
+    normal, or without receivers of a coordinate axis."""
+    forward = -np.asarray(c2w)[:3, 2]
+    forward = forward / np.linalg.norm(forward)
+    if receivers:
+        normal = np.asarray(receivers[0].normal, np.float64)
+        cos = abs(forward @ normal) / np.linalg.norm(normal)
+    else:
+        cos = np.abs(forward).max()
+    return bool(cos >= np.cos(np.radians(LOOKS_DOWN_DEG)))
+
+
+def fit_view_depth(state: FitState, on_stage=None, on_step=None) -> FitState:
+    """The depth-map fit of a one-camera dataset, at the masks' own resolution."""
+    cfg, ds = state.cfg, state.dataset
+    frames = load_frames(ds, ds.frames[0].intrinsics.w, cfg.data.holdout_every,
+                         cfg.data.views)
+    lights = light_positions(ds.lights, state.bounds)
+    bounded = state.hull_check["trusted"] and float(state.hull.mean()) <= MAX_HULL_SHARE
+    start = cfg.optim.start if cfg.optim.start != "auto" else "hull" if bounded else "empty"
+    state.hull_check["start"] = start
+    state.depth = fit_depth_map(frames, lights, state.bounds, cfg.depth_map, cfg.seed,
+                                on_stage, on_step, cfg.data.max_thin_fraction,
+                                state.hull if start == "hull" else None)
+    state.times["stages_s"] = state.depth.history.stage_times
+    res = cfg.depth_map.mesh_resolution
+    state.grid = as_density(state.depth, state.bounds, res)
+    state.mesh = mesh_of(state.depth, state.bounds, res, cfg.mesh.smooth_pairs)
+    return state
+
+
+def light_positions(lights, bounds: Bounds) -> np.ndarray:
+    """Point positions of the lights, (L, 3); a directional light stands in as a point
+    10^4 box diagonals away against its direction."""
+    lo, hi = np.array(bounds.lo), np.array(bounds.hi)
+    far = 1e4 * np.linalg.norm(hi - lo)
+    return np.array([light.position if light.position is not None else
+                     0.5 * (lo + hi) - far * np.asarray(light.direction) for light in lights],
+                    np.float64)
 
 
 def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConfig) -> dict:
@@ -231,11 +308,13 @@ def evaluate(state: FitState) -> RunMetrics:
     """The numbers of a fit: the result's and the carving baseline's held-out mask and
     geometry metrics, what was pruned and how much the masks left open (``metrics.json``)."""
     ev, cfg = state.evaluator, state.cfg
-    out = RunMetrics(dataset=str(Path(state.dataset.root).resolve()), method=cfg.method,
+    out = RunMetrics(dataset=str(Path(state.dataset.root).resolve()), method=state.method,
                      bounds=state.bounds.to_json(), bounds_from=state.bounds_from,
                      image_width=state.frames.intrinsics.w, smooth_pairs=cfg.mesh.smooth_pairs,
                      carve=ev.numbers(state.carve_grid, state.carve_mesh, fitted=False),
                      density_level=0.5)
+    if state.depth is not None:
+        return evaluate_depth_map(state, out)
     if state.trainer is None:
         return out
     reuse = final_evaluation(state.trainer) if not state.prune.get("removed") else None
@@ -245,13 +324,30 @@ def evaluate(state: FitState) -> RunMetrics:
     out.surface_optical_depth = cfg.mesh.surface_optical_depth
     out.prune = state.prune or None
     out.hull = state.hull_check
-    if state.dataset.view_gt is not None:
-        from .view_metrics import view_metrics
-
+    if has_view_truth(state.dataset, state.gt, len(state.frames.cameras)):
         out.view = view_metrics(state.dataset, {"fit": state.mesh, "carve": state.carve_mesh,
-                                                "flat floor": None})
+                                                "flat floor": None}, gt_mesh=state.gt)
     out.undetermined = undetermined(state.open_space,
                                     ev.view(state.grid).sigma_numpy() >= out.density_level)
+    return out
+
+
+def evaluate_depth_map(state: FitState, out: RunMetrics) -> RunMetrics:
+    """:func:`evaluate` for a depth-map fit: held-out masks of its own shadows and of its
+    mesh's, the view errors of its depth map itself, and the solid's undetermined share."""
+    ev = state.evaluator
+    out.image_width = state.depth.frames.intrinsics.w
+    out.depth_map = {"node_px": [s.node_px for s in state.depth.stages]}
+    out.fit = ev.numbers(state.grid, state.mesh, fitted=False)
+    out.fit.mask_iou = state.depth.heldout.get("mask_iou")
+    out.fit.pixel_error = state.depth.heldout.get("pixel_error")
+    out.hull = state.hull_check
+    if has_view_truth(state.dataset, state.gt, len(state.frames.cameras)):
+        out.view = view_metrics(state.dataset, {"fit": state.depth.z_depth(),
+                                                "carve": state.carve_mesh, "flat floor": None},
+                                gt_mesh=state.gt)
+    out.undetermined = undetermined(nearest_resampled(state.open_space, state.grid.res),
+                                    state.grid.sigma_numpy() > 0)
     return out
 
 

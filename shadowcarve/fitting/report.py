@@ -30,7 +30,8 @@ def plot_history(history, path: Path) -> None:
             b.plot(*zip(*pts), style, label=key.replace("_", " "))
     b.set_xlabel("wall time (s)")
     b.set_ylim(0, 1)
-    b.legend()
+    if b.get_legend_handles_labels()[0]:
+        b.legend()
     b.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -129,6 +130,19 @@ def evidence_lines(metrics: dict) -> list[str]:
     return lines + ([""] if lines else [])
 
 
+def mesh_line(metrics: dict) -> str:
+    """How the mesh was made."""
+    pairs = metrics.get("smooth_pairs", 0)
+    if metrics.get("method") == "depth_map":
+        spacing = ", ".join(f"{x:g}" for x in metrics.get("depth_map", {}).get("node_px", []))
+        return ("Method: the camera's depth map (docs/fit.md), its nodes "
+                f"{spacing} px apart stage by stage; the mesh is the solid under it, cut "
+                f"where the depth difference is 0, then {pairs} Taubin smoothing pairs.")
+    return (f"Mesh density level: sigma = {metrics['density_level']:.3g} (one voxel's "
+            f"optical depth {metrics.get('surface_optical_depth', SURFACE_OPTICAL_DEPTH):.3g}"
+            f", cut from the marched field, then {pairs} Taubin smoothing pairs).")
+
+
 def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) -> None:
     """``report.md``: the metrics table, the timings and the figures."""
     lines = [f"# shadowcarve fit: {metrics.get('input', '')}", ""]
@@ -146,11 +160,8 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
               + ", ".join(f"{t:.1f}" for t in metrics["time"]["stages_s"]) + " s). "
               f"Peak memory: {metrics['peak_memory_mb']:.0f} MB.", "",
               (f"Working image width: {metrics.get('image_width', '?')} px. "
-               f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. "
-               f"Mesh density level: sigma = {metrics['density_level']:.3g} (one voxel's "
-               f"optical depth {metrics.get('surface_optical_depth', SURFACE_OPTICAL_DEPTH):.3g}"
-               f", cut from the marched field, then {metrics.get('smooth_pairs', 0)} Taubin "
-               "smoothing pairs)."), ""]
+               f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. " + mesh_line(metrics)),
+              ""]
     lines += view_lines(metrics) + evidence_lines(metrics)
     lines += [f"![{Path(img).stem}]({img})" for img in images]
     lines += ["", "## Configuration", "", "```toml", cfg_text.strip(), "```", ""]

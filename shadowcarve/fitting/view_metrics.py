@@ -79,9 +79,16 @@ def far_plane(ds: Dataset, frame: int) -> list:
                      tuple(size * up))]
 
 
-def view_truth(ds: Dataset) -> tuple[np.ndarray, np.ndarray]:
-    """The ground-truth z-depth (h, w) and the silhouette (bool (h, w); all True if none)."""
+def view_truth(ds: Dataset, gt_mesh: trimesh.Trimesh | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The ground-truth z-depth (h, w) and the silhouette (bool (h, w); all True if none):
+    the dataset's ``view_ground_truth``, else ``gt_mesh`` seen from frame 0's camera (its
+    silhouette: the pixels that see it before a receiver)."""
     gt = ds.view_gt
+    if gt is None:
+        z = mesh_z_depth(gt_mesh, ds, 0)
+        bare = mesh_z_depth(None, ds, 0)
+        return z, z < bare - 1e-6 * np.abs(bare).max()
     z = images.read_depth(ds.root / gt["z_depth_path"])
     if "silhouette_path" in gt:
         sil = images.read_gray(ds.root / gt["silhouette_path"]) > 127
@@ -101,13 +108,21 @@ def view_errors(z: np.ndarray, z_gt: np.ndarray, silhouette: np.ndarray,
             "normal_error_deg": float(np.mean(angle[silhouette]))}
 
 
-def view_metrics(ds: Dataset, meshes: dict, picture=None) -> dict:
+def has_view_truth(ds: Dataset, gt_mesh, n_cameras: int) -> bool:
+    """Whether the view metrics apply: a ground-truth depth map, or a ground-truth mesh
+    and a single camera."""
+    return ds.view_gt is not None or (gt_mesh is not None and n_cameras == 1)
+
+
+def view_metrics(ds: Dataset, meshes: dict, picture=None, gt_mesh=None) -> dict:
     """View errors of each named mesh (None: the receivers alone, the flat-floor
-    baseline), and optionally a picture of depths and errors."""
-    z_gt, sil = view_truth(ds)
-    frame = ds.view_gt.get("camera_frame", 0)
+    baseline; an array: a z-depth map from the frame's camera itself), and optionally a
+    picture of depths and errors. The truth is :func:`view_truth`'s."""
+    z_gt, sil = view_truth(ds, gt_mesh)
+    frame = (ds.view_gt or {}).get("camera_frame", 0)
     intr = ds.frames[frame].intrinsics
-    depths = {name: mesh_z_depth(mesh, ds, frame) for name, mesh in meshes.items()}
+    depths = {name: mesh if isinstance(mesh, np.ndarray) else mesh_z_depth(mesh, ds, frame)
+              for name, mesh in meshes.items()}
     out = {name: view_errors(z, z_gt, sil, intr) for name, z in depths.items()}
     if picture is not None:
         _picture(z_gt, depths, sil, intr, picture)

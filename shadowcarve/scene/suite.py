@@ -89,7 +89,15 @@ def light_positions(entry: SuiteEntry, centre: np.ndarray) -> np.ndarray:
     return centre[None] + offsets
 
 
-_XML = """<?xml version="1.0" encoding="utf-8"?>
+def emitters_xml(positions: np.ndarray) -> str:
+    """Mitsuba point emitters at ``positions`` (n, 3), one per line."""
+    return "\n".join(
+        f'    <emitter type="point" id="light{k}">'
+        f'<point name="position" x="{p[0]:.4f}" y="{p[1]:.4f}" z="{p[2]:.4f}"/>'
+        f'<rgb name="intensity" value="40"/></emitter>' for k, p in enumerate(positions))
+
+
+SCENE_XML = """<?xml version="1.0" encoding="utf-8"?>
 <!-- Validation suite: {name} ({category}, {placement} light{plural}); generated. -->
 <scene version="3.0.0">
     <shape type="ply" id="object">
@@ -134,15 +142,12 @@ def write_suite_scene(entry: SuiteEntry, root, width: int = 128, views: int = 10
     write_mesh_atomic(mesh, mesh_path)
     lo, hi = mesh.bounds
     centre = np.array([0.0, 0.5 * (lo[1] + hi[1]), 0.0])
-    emitters = "\n".join(
-        f'    <emitter type="point" id="light{k}">'
-        f'<point name="position" x="{p[0]:.4f}" y="{p[1]:.4f}" z="{p[2]:.4f}"/>'
-        f'<rgb name="intensity" value="40"/></emitter>'
-        for k, p in enumerate(light_positions(entry, centre)))
+    emitters = emitters_xml(light_positions(entry, centre))
     folder.mkdir(parents=True, exist_ok=True)
     (folder / f"{entry.name}.toml").write_text(
         _TOML.format(width=width, views=views, target=centre[1]))
-    xml.write_text(_XML.format(name=entry.name, category=entry.category, placement=entry.placement,
+    xml.write_text(SCENE_XML.format(name=entry.name, category=entry.category, placement=entry.placement,
                                plural="s" if entry.lights > 1 else "", shape=entry.shape,
                                emitters=emitters))
     return xml
+
