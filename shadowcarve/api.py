@@ -43,6 +43,9 @@ class FitResult:
     """The run folder."""
     config: object
     """The :class:`~shadowcarve.fitting.config.FitConfig` the fit ran with."""
+    z_depth: np.ndarray | None = None
+    """A depth-map fit's z-depth per view pixel, float (h, w) (``RUN/depth_map.npz``);
+    None for the density fit."""
 
 
 def synth(scene, out=None, views: int | None = None, resolution: int | None = None) -> Path:
@@ -121,8 +124,12 @@ def fit(source, out=None, preset: str | None = None, config=None, overrides: dic
     with np.load(out / "density.npz") as data:
         sigma = np.asarray(data["sigma"], np.float32)
         bounds = tuple(tuple(float(x) for x in row) for row in data["bounds"])
+    z_depth = None
+    if (out / "depth_map.npz").is_file():
+        with np.load(out / "depth_map.npz") as data:
+            z_depth = np.asarray(data["z_depth"])
     return FitResult(mesh=trimesh.load(out / "mesh.ply", force="mesh"), sigma=sigma,
-                     bounds=bounds, metrics=metrics, run=out, config=cfg)
+                     bounds=bounds, metrics=metrics, run=out, config=cfg, z_depth=z_depth)
 
 
 def _fresh_run_dir(source: Path) -> Path:

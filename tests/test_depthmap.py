@@ -192,13 +192,13 @@ SHORT = {"depth_map": {"stages": [
 def test_one_camera_looking_down_fits_its_depth_map(tmp_path):
     """``method = "depth_map"`` on a box seen from above: its top comes out at its
     height, and every output is written."""
-    from shadowcarve.fitting.config import merge, resolve
-    from shadowcarve.fitting.pipeline import run_fit
+    import shadowcarve
 
     data = overhead_box_dataset(tmp_path)
-    cfg = merge(resolve("default", lights=8), {**SHORT, "method": "depth_map"}, "test")
-    metrics = run_fit(data, tmp_path / "run", cfg)
-    assert metrics["method"] == "depth_map"
+    result = shadowcarve.fit(data, out=tmp_path / "run",
+                             overrides={**SHORT, "method": "depth_map"})
+    metrics = result.metrics
+    assert metrics["method"] == "depth_map" and result.z_depth.shape == (48, 48)
     for name in ("depth_map.npz", "mesh.ply", "density.vol", "report.md", "view.png",
                  "metrics.jsonl", "masks.png"):
         assert (tmp_path / "run" / name).is_file(), name
