@@ -85,7 +85,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     from .data.cache import resolve_dataset
     from .data.dataset import load_dataset
     from .fitting.config import PRESETS, difference, resolve
-    from .fitting.pipeline import run_fit
+    from .fitting.pipeline import dataset_method, run_fit
     from .fitting.report import format_metric
     from .fitting.runs import run_config
 
@@ -102,10 +102,16 @@ def cmd_fit(args: argparse.Namespace) -> int:
         # The presets depend on the number of lights, so the dataset comes first (a scene
         # is synthesised here once and found in its cache by run_fit).
         preset = args.preset or "default"
-        lights = len(load_dataset(resolve_dataset(Path(args.input))).lights)
+        dataset = load_dataset(resolve_dataset(Path(args.input)))
+        lights = len(dataset.lights)
         cfg = resolve(preset, args.config, flags, lights=lights)
         changes = difference(resolve(preset, lights=lights), PRESETS[preset])
-        if changes:
+        if dataset_method(cfg, dataset) == "depth_map":
+            why = ": one camera looking down at a relief, no floor" if cfg.method == "auto" \
+                else ""
+            print(f"note: fitting the camera's depth map (method = {cfg.method!r}{why}; "
+                  "docs/fit.md)", file=sys.stderr)
+        elif changes:
             print(f"note: the dataset has {lights} lights, so preset {preset!r} fits with "
                   + ", ".join(f"{k} = {v}" for k, v in changes.items())
                   + " (fitting.config.SEVERAL_LIGHTS; --config overrides it)", file=sys.stderr)

@@ -235,3 +235,19 @@ def test_auto_takes_the_depth_map_for_a_relief_only():
     assert method([down, down], []) == "fit"
     assert looks_down(look_at([0, 2, 0], [0, 0, 0], [0, 0, -1]), floor)
     assert not looks_down(oblique, floor)
+
+
+def test_the_cli_says_when_it_fits_a_relief_s_depth_map(tmp_path, capsys, monkeypatch):
+    from shadowcarve.cli import main
+    from shadowcarve.scene.overhead import write_relief_scene
+
+    monkeypatch.chdir(tmp_path)  # the scene is synthesised into ./data
+
+    xml = write_relief_scene(0, tmp_path / "scenes", width=24)
+    stages = '[{node_px = 8.0, iterations = 3, tau = 0.1, sigma_px = 1.0, samples = 16}]'
+    (tmp_path / "short.toml").write_text(f"[depth_map]\nstages = {stages}\n")
+    assert main(["fit", str(xml), "--config", str(tmp_path / "short.toml"), "--out",
+                 str(tmp_path / "run"), "--no-renders"]) == 0
+    err = capsys.readouterr().err
+    assert "fitting the camera's depth map" in err and "relief" in err
+    assert "SEVERAL_LIGHTS" not in err

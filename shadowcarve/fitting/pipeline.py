@@ -31,11 +31,11 @@ from .frames import FrameSet, load_frames
 from .mesh import extract
 from .region import hull_bounds, start_region
 from .runs import CHECKPOINT, check_resume, run_stamp
+from .trainer import MAX_HULL_SHARE, Trainer
+from .view_metrics import has_view_truth, view_metrics
 
 #: A carved hull must cast this share of the observed shadows for the fit to stay in it.
 HULL_MIN_RECALL = 0.9
-from .trainer import MAX_HULL_SHARE, Trainer
-from .view_metrics import has_view_truth, view_metrics
 
 
 @dataclass
@@ -235,6 +235,19 @@ def resolved_method(cfg: FitConfig, frames: FrameSet, receivers) -> str:
         return cfg.method
     return "depth_map" if len(frames.cameras) == 1 and not receivers and \
         looks_down(frames.cameras[0], receivers) else "fit"
+
+
+def dataset_method(cfg: FitConfig, dataset: Dataset) -> str:
+    """:func:`resolved_method` for a dataset before its frames are loaded (the CLI's
+    note): its cameras are its frames' distinct poses."""
+    from types import SimpleNamespace
+
+    poses = {tuple(np.round(np.asarray(f.c2w), 9).ravel()): f.c2w for f in dataset.frames}
+    cameras = SimpleNamespace(cameras=np.stack(list(poses.values())))
+    try:
+        return resolved_method(cfg, cameras, dataset.receivers)
+    except DatasetError:
+        return cfg.method
 
 
 def looks_down(c2w: np.ndarray, receivers) -> bool:
