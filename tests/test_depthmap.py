@@ -251,3 +251,20 @@ def test_the_cli_says_when_it_fits_a_relief_s_depth_map(tmp_path, capsys, monkey
     err = capsys.readouterr().err
     assert "fitting the camera's depth map" in err and "relief" in err
     assert "SEVERAL_LIGHTS" not in err
+
+
+def test_the_area_step_flattens_bumps_and_leaves_flat_ground():
+    from shadowcarve.fitting.depth_map import area_step
+
+    grid = overhead_grid()
+    model = DepthMapShadows(grid, LIGHTS, samples=8)
+    bumpy = float_array(bump(grid) + 0.05 * np.random.default_rng(2).random(grid.size))
+    before = float(model.surface_area(bumpy)[0])
+    after = float(model.surface_area(bumpy - area_step(model, bumpy, 0.01))[0])
+    assert after < before
+    flat = float_array(np.full(grid.size, 0.3, np.float32))
+    assert np.abs(np.asarray(area_step(model, flat, 0.01))).max() < 1e-9
+    # A tilted plane: only its rim can lose area; inside, the plane is already least.
+    tilted = np.full(grid.shape, 0.3) + 0.01 * np.arange(grid.shape[1])[None]
+    step = np.abs(np.asarray(area_step(model, float_array(tilted), 0.01)).reshape(grid.shape))
+    assert step[1:-1, 1:-1].max() < 1e-2 * step.max()
