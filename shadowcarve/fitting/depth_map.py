@@ -48,6 +48,8 @@ class DepthMapResult:
     history: History = field(default_factory=History)
     heldout: dict = field(default_factory=dict)
     """Held-out ``mask_iou`` and ``pixel_error`` of the model's own shadows."""
+    heldout_masks: np.ndarray | None = None
+    """Those shadows, binary, bool (n, h, w) in the order of ``frames.heldout``."""
     stages: tuple = ()
     """The stages that ran (``used_stages``)."""
 
@@ -166,7 +168,10 @@ def fit_depth_map(frames: FrameSet, lights: np.ndarray, bounds: Bounds, cfg: Dep
         theta = np.asarray(param, np.float32).reshape(grid.shape)
         history.stage_times.append(time.perf_counter() - start)
     result = DepthMapResult(grid, theta, frames, lights, history, stages=stages)
-    result.heldout = heldout_numbers(result, frames, lights, stages[-1])
+    which = np.flatnonzero(frames.heldout)
+    result.heldout_masks = predicted_masks(result, frames, lights, which, stages[-1])
+    if len(which):
+        result.heldout = mask_metrics(result.heldout_masks, frames.full_masks[which])
     return result
 
 
@@ -210,24 +215,12 @@ def predicted_masks(result: DepthMapResult, frames: FrameSet, lights: np.ndarray
     return np.stack(out) if out else np.zeros((0, frames.intrinsics.h, frames.intrinsics.w), bool)
 
 
-def heldout_numbers(result: DepthMapResult, frames: FrameSet, lights: np.ndarray,
-                    stage) -> dict:
-    """Held-out mask IoU and pixel error of the depth map's own shadows."""
-    which = np.flatnonzero(frames.heldout)
-    if len(which) == 0:
-        return {}
-    preds = predicted_masks(result, frames, lights, which, stage)
-    return mask_metrics(preds, frames.full_masks[which])
-
-
 def signed_depth(result: DepthMapResult, bounds: Bounds, res: int) -> np.ndarray:
     """How far below the surface each lattice node of ``bounds`` lies along the camera's
     axis, as a share of the depth range (positive: inside), float [z, y, x] at ``res``.
 
     Nodes under the floor part of the map (height below half a percent of the range)
     count as outside, so the solid is the object without the floor it stands on."""
-    from scipy.ndimage import map_coordinates
-
     g = result.grid
     axes = [lo + (np.arange(res) + 0.5) / res * (hi - lo) for lo, hi in zip(bounds.lo, bounds.hi)]
     z, y, x = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
@@ -235,8 +228,7 @@ def signed_depth(result: DepthMapResult, bounds: Bounds, res: int) -> np.ndarray
     c2w = g.c2w
     depth = (points - c2w[:3, 3]) @ (-c2w[:3, 2])
     uv = project(g.intr, c2w, points)
-    cu, cv = g.node_coords(uv[:, 0], uv[:, 1])
-    theta = map_coordinates(result.theta.astype(np.float64), [cv, cu], order=1, mode="nearest")
+    theta = g.theta_at(result.theta, uv[:, 0], uv[:, 1])
     surface = g.depth(theta)
     inside = (depth - surface) / (g.far - g.near)
     inside = np.where(theta > FLOOR_SHARE, inside, -1.0)

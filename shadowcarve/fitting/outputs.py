@@ -69,11 +69,8 @@ def _figures(state, view, out: Path, history) -> list[str]:
     if history is not None:
         report.plot_history(history, out / "loss.png")
     heldout = [int(i) for i in np.flatnonzero(state.frames.heldout)][:4]
-    if depth is not None and heldout:
-        from .depth_map import predicted_masks
-
-        fit_masks = list(predicted_masks(depth, depth.frames, depth.lights,
-                                         np.array(heldout), depth.stages[-1]))
+    if depth is not None:
+        fit_masks = list(depth.heldout_masks[:len(heldout)])
     else:
         fit_masks = [predict_frame(ev.model(fitted), view, ds, i) for i in heldout]
     rows = [(f"frame {i}", [ds.mask(i).astype(float), pred.astype(float),

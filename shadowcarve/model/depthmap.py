@@ -85,15 +85,19 @@ class DepthGrid:
         cam = np.stack([(u - i.cx) / i.fl_x * z, -(v - i.cy) / i.fl_y * z, -z], -1)
         return cam @ self.c2w[:3, :3].T + self.c2w[:3, 3]
 
-    def pixel_depth(self, theta: np.ndarray) -> np.ndarray:
-        """z-depth at every pixel centre of the view, bilinear in the nodes, (h, w)."""
+    def theta_at(self, theta: np.ndarray, u, v) -> np.ndarray:
+        """Node values bilinear at pixel coordinates ``u, v`` (NumPy, clamped at the edge
+        as the Dr.Jit model is), shaped like ``u``."""
         from scipy.ndimage import map_coordinates
 
+        cu, cv = self.node_coords(np.asarray(u, np.float64), np.asarray(v, np.float64))
+        return map_coordinates(np.asarray(theta, np.float64).reshape(self.shape), [cv, cu],
+                               order=1, mode="nearest")
+
+    def pixel_depth(self, theta: np.ndarray) -> np.ndarray:
+        """z-depth at every pixel centre of the view, bilinear in the nodes, (h, w)."""
         u, v = np.meshgrid(np.arange(self.intr.w) + 0.5, np.arange(self.intr.h) + 0.5)
-        cu, cv = self.node_coords(u, v)
-        values = map_coordinates(np.asarray(theta, np.float64).reshape(self.shape),
-                                 [cv, cu], order=1, mode="nearest")
-        return self.depth(values)
+        return self.depth(self.theta_at(theta, u, v))
 
     def node_coords(self, u, v):
         nv, nu = self.shape
