@@ -65,6 +65,15 @@ def _f(value, digits=3) -> str:
     return "—" if value is None else f"{value:.{digits}f}"
 
 
+def _method(metrics: dict) -> str:
+    """What a run kept, with each candidate's held-out mask IoU where ``auto`` fitted two."""
+    choice = metrics.get("method_choice")
+    if not choice:
+        return metrics["method"]
+    scores = ", ".join(f"{m} {_f(c.get('mask_iou'))}" for m, c in choice["candidates"].items())
+    return f"{choice['kept']} ({scores})"
+
+
 def rows_table(rows) -> str:
     """Markdown: one row per entry, then the mean and the worst."""
     out = ["| scene | method | depth error fit / carve / flat | normal error (deg) fit / "
@@ -76,7 +85,7 @@ def rows_table(rows) -> str:
                                                                           "flat floor"))
         normal = " / ".join(_f(v.get(k, {}).get("normal_error_deg"), 1)
                             for k in ("fit", "carve", "flat floor"))
-        out.append(f"| {entry.shape} | {m['method']} | {depth} | {normal} | "
+        out.append(f"| {entry.shape} | {_method(m)} | {depth} | {normal} | "
                    f"{_f(f.get('volumetric_iou'))} / {_f(c.get('volumetric_iou'))} | "
                    f"{_f(f.get('fscore'))} / {_f(c.get('fscore'))} | {_f(f.get('mask_iou'))} | "
                    f"{m['time']['total_s']:.0f} |")

@@ -85,7 +85,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
     from .data.cache import resolve_dataset
     from .data.dataset import load_dataset
     from .fitting.config import PRESETS, difference, resolve
-    from .fitting.pipeline import dataset_method, run_fit
+    from .fitting.methods import METHOD_NAMES, candidate_methods, dataset_cameras
+    from .fitting.pipeline import run_fit
     from .fitting.report import format_metric
     from .fitting.runs import run_config
 
@@ -106,12 +107,17 @@ def cmd_fit(args: argparse.Namespace) -> int:
         lights = len(dataset.lights)
         cfg = resolve(preset, args.config, flags, lights=lights)
         changes = difference(resolve(preset, lights=lights), PRESETS[preset])
-        if dataset_method(cfg, dataset) == "depth_map":
-            why = ": one camera looking down at a relief, no floor" if cfg.method == "auto" \
-                else ""
-            print(f"note: fitting the camera's depth map (method = {cfg.method!r}{why}; "
+        # A depth map of several cameras is refused by the fit itself, with its reason.
+        methods = (cfg.method,) if cfg.method != "auto" else \
+            candidate_methods("auto", dataset_cameras(dataset), dataset.receivers)
+        if len(methods) > 1:
+            print("note: one camera looking straight down: fitting both the density grid and "
+                  "the camera's depth map, and keeping the one that predicts the held-out "
+                  "masks better (method = 'auto'; docs/fit.md)", file=sys.stderr)
+        elif methods == ("depth_map",):
+            print(f"note: fitting the camera's depth map (method = {cfg.method!r}; "
                   "docs/fit.md)", file=sys.stderr)
-        elif changes:
+        if changes and "fit" in methods:
             print(f"note: the dataset has {lights} lights, so preset {preset!r} fits with "
                   + ", ".join(f"{k} = {v}" for k, v in changes.items())
                   + " (fitting.config.SEVERAL_LIGHTS; --config overrides it)", file=sys.stderr)
@@ -145,6 +151,12 @@ def cmd_fit(args: argparse.Namespace) -> int:
     summary = metrics.get("fit", metrics["carve"])
     shown = ", ".join(f"{k} {format_metric(v)}" for k, v in summary.items())
     print(f"wrote {out}/report.md in {metrics['time']['total_s']:.1f} s: {shown}")
+    choice = metrics.get("method_choice")
+    if choice:
+        scores = ", ".join(f"{METHOD_NAMES[m]} {format_metric(c.get('mask_iou', '—'))}"
+                           for m, c in choice["candidates"].items())
+        print(f"note: kept the {METHOD_NAMES[choice['kept']]} (held-out mask IoU: {scores})",
+              file=sys.stderr)
     hull = metrics.get("hull", {})
     if metrics["method"] == "fit" and hull.get("start") == "empty":
         why = "it misses observed shadows" if not hull.get("trusted", True) else \

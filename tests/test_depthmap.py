@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from shadowcarve.cameras import Intrinsics, look_at
+from shadowcarve.fitting.methods import METHOD_NAMES
 from shadowcarve.model.depthmap import (
     MAX_SHARPNESS,
     MIN_RUN_PX,
@@ -213,44 +214,79 @@ def test_one_camera_looking_down_fits_its_depth_map(tmp_path):
     assert abs(float(np.median(z[20:28, 20:28])) - 1.7) < 0.075
 
 
-def test_auto_takes_the_depth_map_for_a_relief_only():
-    """One camera straight down and no floor: the depth map; a floor, an oblique camera
-    or several cameras: the density fit."""
-    from types import SimpleNamespace
-
+def test_auto_fits_both_methods_for_one_camera_looking_straight_down():
+    """One camera straight down: both methods, the depth map first without a floor and
+    the density fit first on one; an oblique camera or several cameras: the density fit."""
     from shadowcarve.elements import Receiver
-    from shadowcarve.fitting.config import PRESETS
-    from shadowcarve.fitting.pipeline import looks_down, resolved_method
+    from shadowcarve.errors import DatasetError
+    from shadowcarve.fitting.methods import candidate_methods, looks_down
 
-    floor = [Receiver("floor", (0, 0, 0), (1, 0, 0), (0, 0, -1))]
+    floor = [Receiver("floor", (0, 0, 0), (1, 0, 0), (0, 0, -1))]  # normal +y
     down = look_at([0, 0, 3], [0, 0, 0], [0, 1, 0])
+    onto_floor = look_at([0, 2, 0], [0, 0, 0], [0, 0, -1])
     oblique = look_at([0, 1.9, 2.6], [0, 0.4, 0], [0, 1, 0])
-    cfg = PRESETS["default"]
 
-    def method(cameras, receivers):
-        return resolved_method(cfg, SimpleNamespace(cameras=np.stack(cameras)), receivers)
+    def methods(cameras, receivers, method="auto"):
+        return candidate_methods(method, np.stack(cameras), receivers)
 
-    assert method([down], []) == "depth_map"
-    assert method([down], floor) == "fit" and method([oblique], []) == "fit"
-    assert method([down, down], []) == "fit"
-    assert looks_down(look_at([0, 2, 0], [0, 0, 0], [0, 0, -1]), floor)
-    assert not looks_down(oblique, floor)
+    assert methods([down], []) == ("depth_map", "fit")
+    assert methods([onto_floor], floor) == ("fit", "depth_map")
+    assert methods([down], floor) == ("fit",)  # straight down a box axis, not at the floor
+    assert methods([oblique], []) == ("fit",) and methods([oblique], floor) == ("fit",)
+    assert methods([down, down], []) == ("fit",)
+    assert methods([down], [], "fit") == ("fit",) and methods([oblique], floor, "depth_map") \
+        == ("depth_map",)
+    with pytest.raises(DatasetError, match="one camera"):
+        methods([down, oblique], [], "depth_map")
+    assert looks_down(onto_floor, floor) and not looks_down(oblique, floor)
 
 
-def test_the_cli_says_when_it_fits_a_relief_s_depth_map(tmp_path, capsys, monkeypatch):
+def test_the_held_out_masks_decide_which_result_is_kept():
+    from shadowcarve.fitting.methods import Candidate, kept
+
+    def candidate(method, iou):
+        return Candidate(method, None, None, heldout={} if iou is None else {"mask_iou": iou})
+
+    assert kept([candidate("fit", 0.7), candidate("depth_map", 0.8)]).method == "depth_map"
+    assert kept([candidate("depth_map", 0.8), candidate("fit", 0.7)]).method == "depth_map"
+    # A tie, or nothing held out to judge by: the first (the prior for the scene).
+    assert kept([candidate("fit", 0.8), candidate("depth_map", 0.8)]).method == "fit"
+    assert kept([candidate("depth_map", None), candidate("fit", None)]).method == "depth_map"
+    assert kept([candidate("fit", None), candidate("depth_map", 0.1)]).method == "depth_map"
+
+
+def test_auto_fits_a_relief_both_ways_and_says_which_it_kept(tmp_path, capsys, monkeypatch):
+    import json
+
     from shadowcarve.cli import main
     from shadowcarve.scene.overhead import write_relief_scene
 
     monkeypatch.chdir(tmp_path)  # the scene is synthesised into ./data
 
     xml = write_relief_scene(0, tmp_path / "scenes", width=24)
-    stages = '[{node_px = 8.0, iterations = 3, tau = 0.1, sigma_px = 1.0, samples = 16}]'
-    (tmp_path / "short.toml").write_text(f"[depth_map]\nstages = {stages}\n")
+    depth = '[{node_px = 8.0, iterations = 3, tau = 0.1, sigma_px = 1.0, samples = 16}]'
+    grid = '[{resolution = 8, sigma_px = 1.0, iterations = 3, lr = 0.3}]'
+    (tmp_path / "short.toml").write_text(f"stages = {grid}\n[depth_map]\nstages = {depth}\n")
+    run = tmp_path / "run"
     assert main(["fit", str(xml), "--config", str(tmp_path / "short.toml"), "--out",
-                 str(tmp_path / "run"), "--no-renders"]) == 0
+                 str(run), "--no-renders"]) == 0
     err = capsys.readouterr().err
-    assert "fitting the camera's depth map" in err and "relief" in err
-    assert "SEVERAL_LIGHTS" not in err
+    assert "fitting both the density grid and the camera's depth map" in err
+    assert "SEVERAL_LIGHTS" in err  # the density fit's several-light settings apply to it
+    metrics = json.loads((run / "metrics.json").read_text())
+    choice = metrics["method_choice"]
+    scores = {m: c["mask_iou"] for m, c in choice["candidates"].items()}
+    assert set(scores) == {"fit", "depth_map"} and metrics["method"] == choice["kept"]
+    # The kept one scores at least as well; on a tie the depth map (a relief's prior).
+    other = "fit" if choice["kept"] == "depth_map" else "depth_map"
+    assert scores[choice["kept"]] > scores[other] or \
+        (scores[choice["kept"]] == scores[other] and choice["kept"] == "depth_map")
+    assert metrics["fit"]["mask_iou"] == pytest.approx(scores[choice["kept"]])
+    assert f"kept the {METHOD_NAMES[choice['kept']]}" in err
+    assert (run / f"mesh_{other}.ply").is_file()
+    assert f"{METHOD_NAMES[other]} (not kept)" in metrics["view"]
+    assert "Method (`auto`, one camera looking straight down)" in (run / "report.md").read_text()
+    assert (run / "depth_map.npz").is_file() == (choice["kept"] == "depth_map")
 
 
 def test_the_area_step_flattens_bumps_and_leaves_flat_ground():
@@ -268,3 +304,26 @@ def test_the_area_step_flattens_bumps_and_leaves_flat_ground():
     tilted = np.full(grid.shape, 0.3) + 0.01 * np.arange(grid.shape[1])[None]
     step = np.abs(np.asarray(area_step(model, float_array(tilted), 0.01)).reshape(grid.shape))
     assert step[1:-1, 1:-1].max() < 1e-2 * step.max()
+
+
+def test_slope_change_is_zero_on_planes_and_matches_a_numpy_reference():
+    grid = overhead_grid()
+    model = DepthMapShadows(grid, LIGHTS, samples=8)
+    nv, nu = grid.shape
+    tilted = 0.2 + 0.01 * np.arange(nu)[None] + 0.02 * np.arange(nv)[:, None]
+    assert abs(float(model.slope_change(float_array(np.broadcast_to(tilted, grid.shape)
+                                                     .ravel().astype(np.float32)))[0])) < 1e-6
+    theta = bump(grid)
+    z = grid.depth(theta.reshape(grid.shape)).astype(np.float64)
+    spacing = (grid.u_range[1] - grid.u_range[0]) / nu / grid.intr.fl_x * grid.far
+    d_u = (z[1:-1, :-2] + z[1:-1, 2:] - 2 * z[1:-1, 1:-1]) / spacing
+    d_v = (z[:-2, 1:-1] + z[2:, 1:-1] - 2 * z[1:-1, 1:-1]) / spacing
+    eps = 1e-3
+    expected = np.mean(np.sqrt(d_u**2 + d_v**2 + eps**2) - eps)
+    assert expected > 1e-3
+    assert float(model.slope_change(float_array(theta.astype(np.float32)))[0]) == \
+        pytest.approx(expected, rel=1e-4)
+    # A wider smoothing than the default, so the finite differences' step stays inside it.
+    grad = check_gradient(lambda x: model.slope_change(x, eps=0.5), theta, eps=1e-3,
+                          n_check=10)
+    assert np.abs(grad).max() > 0

@@ -76,11 +76,8 @@ def test_a_written_entry_is_an_ordinary_scene(tmp_path):
 
 def test_overhead_and_relief_scenes_are_seen_from_straight_above(tmp_path):
     """The overhead variant: one camera looking straight down, OVERHEAD_LIGHTS lights at
-    their elevations; a relief has no floor, so ``auto`` fits its depth map."""
-    from types import SimpleNamespace
-
-    from shadowcarve.fitting.config import PRESETS
-    from shadowcarve.fitting.pipeline import resolved_method
+    their elevations; a relief has no floor, so ``auto`` fits its depth map first."""
+    from shadowcarve.fitting.methods import candidate_methods
     from shadowcarve.scene.overhead import (
         OVERHEAD_ELEVATIONS,
         OVERHEAD_LIGHTS,
@@ -102,6 +99,5 @@ def test_overhead_and_relief_scenes_are_seen_from_straight_above(tmp_path):
         assert len(scene.cameras) == 1 and bool(scene.receivers) == floor
         c2w = scene.cameras[0].c2w
         assert np.allclose(-c2w[:3, 2], [0, -1, 0], atol=1e-6)
-        frames = SimpleNamespace(cameras=np.stack([c2w]))
-        assert resolved_method(PRESETS["default"], frames, scene.receivers) == \
-            ("fit" if floor else "depth_map")
+        assert candidate_methods("auto", np.stack([c2w]), scene.receivers) == \
+            (("fit", "depth_map") if floor else ("depth_map", "fit"))

@@ -236,6 +236,10 @@ class DepthMapConfig:
     ``reg.area_step``): a lit surface is only bounded in slope by the masks (steeper than
     the light it would shadow itself), and among the surfaces they allow this prefers the
     least area; flat parts do not move."""
+    slope_change: float = field(default=0.0, metadata=_range(0.0))
+    """Weight of the mean change of slope from node to node in the loss
+    (``DepthMapShadows.slope_change``): among the surfaces the masks allow it prefers the
+    one made of the fewest planes."""
     finest_from_masks: bool = True
     """Skip the stages whose nodes are closer than the working pixel the masks call for
     (``data.max_thin_fraction``'s rule, ``frames.working_width`` from 32 px up): nodes
@@ -254,8 +258,9 @@ class FitConfig:
                         metadata=_range(choices=("auto", "fit", "depth_map", "carve")))
     """``fit`` (optimise a density grid), ``depth_map`` (optimise the one camera's depth
     map, ``fitting/depth_map.py``), ``carve`` (conservative carving only) or ``auto``:
-    ``depth_map`` for a relief (one camera looking straight down, no floor;
-    ``pipeline.resolved_method``), else ``fit``."""
+    for one camera looking straight down both ``fit`` and ``depth_map``, keeping the one
+    whose own prediction of the held-out masks agrees better with them
+    (``fitting/methods.py``), else ``fit``."""
     shadow_test: str = field(default="transmittance",
                              metadata=_range(choices=("transmittance", "depth")))
     """``transmittance`` or ``depth`` (the seed's test)."""

@@ -153,7 +153,10 @@ def fit_depth_map(frames: FrameSet, lights: np.ndarray, bounds: Bounds, cfg: Dep
             dr.enable_grad(param)
             shadow = model.shadow(param, pixels, light_of, stage.tau, rng.random(len(pixels)))
             loss = dr.mean(dr.square(shadow - target))
-            dr.backward(loss)
+            if cfg.slope_change > 0:
+                dr.backward(loss + cfg.slope_change * model.slope_change(param))
+            else:
+                dr.backward(loss)
             lr = lr0 * (1.0 - (1.0 - cfg.lr_decay) * i / max(1, stage.iterations))
             param = adam.step(param, dr.grad(param), lr)
             if cfg.area_step > 0:  # outside Adam, as regularizers.surface_area_step says why

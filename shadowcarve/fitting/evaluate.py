@@ -113,7 +113,7 @@ class RunMetrics:
     dataset: str
     """The dataset folder (absolute)."""
     method: str
-    """``fit`` or ``carve``."""
+    """What the result is: ``fit``, ``depth_map`` or ``carve``."""
     bounds: list
     """The reconstruction box, ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]``."""
     bounds_from: str
@@ -139,6 +139,9 @@ class RunMetrics:
     """Depth and normal errors from a ground-truth view (``view_metrics``), per mesh."""
     depth_map: dict | None = None
     """A depth-map fit's ``node_px`` per stage that ran (``depth_map.used_stages``)."""
+    method_choice: dict | None = None
+    """Where ``method = "auto"`` fitted both methods: each one's held-out mask IoU, its
+    stage times and which was kept (``methods.choice_record``)."""
     undetermined: dict | None = None
     """How much of the open space the result leaves empty (``evidence.undetermined``)."""
     input: str | None = None

@@ -13,6 +13,7 @@ from . import report
 from .config import save_toml
 from .evaluate import RunMetrics, predict_frame
 from .evidence import undetermined
+from .methods import view_sources
 from .view_metrics import has_view_truth, view_metrics
 
 
@@ -26,11 +27,11 @@ def write_history(path: Path, history) -> None:
 def write_run(state, metrics: RunMetrics, out, renders: bool = True) -> None:
     """Everything a finished fit leaves in ``out``.
 
-    ``mesh.ply`` and ``carve_mesh.ply``, ``density.npz`` (raw values, extinction, the mesh's
-    level) and ``density.vol`` (the marched field as a Mitsuba grid volume; for a depth-map
-    fit the solid under it), ``depth_map.npz`` (a depth-map fit's z-depth per view pixel
-    and its nodes),
-    ``config.toml``, ``metrics.json``, ``metrics.jsonl`` and ``report.md``; with
+    ``mesh.ply`` and ``carve_mesh.ply`` (and ``mesh_METHOD.ply`` for each result
+    ``method = "auto"`` fitted and did not keep), ``density.npz`` (raw values, extinction,
+    the mesh's level) and ``density.vol`` (the marched field as a Mitsuba grid volume; for
+    a depth-map fit the solid under it), ``depth_map.npz`` (a depth-map fit's z-depth per
+    view pixel and its nodes), ``config.toml``, ``metrics.json``, ``metrics.jsonl`` and ``report.md``; with
     ``renders``, also the plots and pyvista renders the report shows.
     """
     out = Path(out)
@@ -40,6 +41,8 @@ def write_run(state, metrics: RunMetrics, out, renders: bool = True) -> None:
         state.depth.history if state.depth is not None else None
     write_mesh_atomic(state.mesh, out / "mesh.ply")
     write_mesh_atomic(state.carve_mesh, out / "carve_mesh.ply")
+    for other in state.others:
+        write_mesh_atomic(other.mesh, out / f"mesh_{other.method}.ply")
     np.savez(out / "density.npz", sigma=state.grid.sigma_numpy(), raw=np.asarray(state.grid.raw),
              bounds=np.asarray(state.bounds.to_json()), resolution=state.grid.res,
              density_level=metrics.density_level,
@@ -92,8 +95,6 @@ def _figures(state, view, out: Path, history) -> list[str]:
         undetermined(nearest_resampled(state.open_space, state.grid.res),
                      state.grid.sigma_numpy() > 0, out / "undetermined.png")
     if has_view_truth(ds, state.gt, len(state.frames.cameras)):
-        fit = depth.z_depth() if depth is not None else state.mesh
-        view_metrics(ds, {"fit": fit, "carve": state.carve_mesh, "flat floor": None},
-                     out / "view.png", gt_mesh=state.gt)
+        view_metrics(ds, view_sources(state), out / "view.png", gt_mesh=state.gt)
     return [n for n in ("loss.png", "masks.png", "meshes.png", "undetermined.png", "view.png")
             if (out / n).is_file()]

@@ -4,7 +4,9 @@
 
 :func:`fit` reads and checks the dataset's frames, finds the bounds, carves (the baseline
 and the fit's start), fits stage by stage (with a checkpoint after each when given a run
-folder), removes the parts of the solid no mask needs and cuts the mesh.
+folder), removes the parts of the solid no mask needs and cuts the mesh; for one camera
+looking straight down it also fits the camera's depth map and keeps whichever result
+predicts the held-out masks better (``fitting/methods.py``).
 """
 
 from __future__ import annotations
@@ -25,10 +27,11 @@ from ..model.grid import DensityGrid
 from .carve import OPAQUE_PER_VOXEL, carve
 from .config import FitConfig, save_toml
 from .depth_map import DepthMapResult, as_density, fit_depth_map, mesh_of, nearest_resampled
-from .evaluate import Evaluator, Metrics, RunMetrics
+from .evaluate import Evaluator, Metrics, RunMetrics, heldout_metrics
 from .evidence import TrainingError, prune_unsupported, undetermined
 from .frames import FrameSet, load_frames
 from .mesh import extract
+from .methods import Candidate, candidate_methods, choice_record, kept, view_sources
 from .region import hull_bounds, start_region
 from .runs import CHECKPOINT, check_resume, run_stamp
 from .trainer import MAX_HULL_SHARE, Trainer
@@ -71,6 +74,11 @@ class FitState:
     """What ran: ``fit``, ``depth_map`` or ``carve`` (``auto`` resolved)."""
     depth: DepthMapResult | None = None
     """The fitted depth map (``method = "depth_map"``)."""
+    choice: dict | None = None
+    """Where ``auto`` fitted two methods: each one's held-out score and which was kept
+    (``methods.choice_record``)."""
+    others: list = field(default_factory=list)
+    """The results not kept (``methods.Candidate``)."""
 
     @property
     def fitted(self) -> bool:
@@ -188,15 +196,61 @@ def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
                      carve_mesh, evaluator, gt, times={"carve_s": time.perf_counter() - t0,
                                                        "stages_s": []})
     state.hull_check = check
-    state.method = resolved_method(cfg, frames, dataset.receivers)
-    if state.method == "carve":
-        state.grid, state.mesh = state.carve_grid, carve_mesh
+    methods = candidate_methods(cfg.method, frames.cameras, dataset.receivers)
+    if methods == ("carve",):
+        state.method, state.grid, state.mesh = "carve", state.carve_grid, carve_mesh
         return state
-    if state.method == "depth_map":
-        return fit_view_depth(state, on_stage, on_step)
-    trainer = Trainer(frames, dataset.lights, dataset.receivers, bounds, cfg,
-                      hull if state.hull_check["trusted"] else np.ones_like(hull),
-                      evaluate=evaluator)
+    candidates, done = [], 0
+    for method in methods:
+        stage_cb, step_cb = _shifted(on_stage, done), _shifted(on_step, done)
+        if method == "depth_map":
+            fit_view_depth(state, stage_cb, step_cb)
+        else:
+            fit_density(state, out, resume, stage_cb, step_cb)
+        done += len(state.times["stages_s"])
+        candidates.append(_candidate(state))
+    if len(candidates) > 1:
+        best = kept(candidates)
+        _restore(state, best)
+        state.choice = choice_record(candidates, best)
+        state.others = [c for c in candidates if c is not best]
+    return state
+
+
+def _shifted(callback, offset: int):
+    """A progress callback whose stage index continues after ``offset`` earlier stages."""
+    if callback is None or offset == 0:
+        return callback
+    return lambda k, *rest: callback(k + offset, *rest)
+
+
+def _candidate(state: FitState) -> Candidate:
+    """The state's current result as a :class:`Candidate`, with its own held-out score."""
+    if state.depth is not None:
+        heldout = dict(state.depth.heldout)
+    else:
+        ev = state.evaluator
+        heldout = heldout_metrics(ev.model(), ev.view(state.grid), state.dataset, ev.heldout)
+    return Candidate(state.method, state.grid, state.mesh, state.trainer, state.depth,
+                     dict(state.prune), list(state.times["stages_s"]), heldout)
+
+
+def _restore(state: FitState, c: Candidate) -> None:
+    """Make ``c`` the state's result."""
+    state.method, state.grid, state.mesh = c.method, c.grid, c.mesh
+    state.trainer, state.depth, state.prune = c.trainer, c.depth, c.prune
+    state.times["stages_s"] = c.stages_s
+
+
+def fit_density(state: FitState, out=None, resume: bool = False, on_stage=None,
+                on_step=None) -> FitState:
+    """The density-grid fit: stage by stage from the carved hull (or empty space), with a
+    checkpoint after each stage when given a run folder, then evidence pruning and the mesh."""
+    cfg, frames, dataset = state.cfg, state.frames, state.dataset
+    state.method, state.depth = "fit", None
+    trainer = Trainer(frames, dataset.lights, dataset.receivers, state.bounds, cfg,
+                      state.hull if state.hull_check["trusted"] else np.ones_like(state.hull),
+                      evaluate=state.evaluator)
     trainer.hull_trusted = state.hull_check["trusted"]
     state.hull_check["start"] = "hull" if trainer.starts_from_hull() else "empty"
     stamp = run_stamp(cfg, dataset) if out is not None else ""
@@ -209,63 +263,16 @@ def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
         if out is not None:
             trainer.save(Path(out) / CHECKPOINT, stamp)
     state.trainer, state.times["stages_s"] = trainer, trainer.history.stage_times
-    if cfg.evidence.prune:
-        state.prune = prune(evaluator, trainer, frames, cfg)
+    state.prune = prune(state.evaluator, trainer, frames, cfg) if cfg.evidence.prune else {}
     state.grid = trainer.grid
-    state.mesh = evaluator.mesh(state.grid)
+    state.mesh = state.evaluator.mesh(state.grid)
     return state
-
-
-#: ``method = "auto"`` fits a depth map when the one camera's axis is within this many
-#: degrees of a box axis and no floor is seen (a relief, docs/fit.md).
-LOOKS_DOWN_DEG = 10.0
-
-
-def resolved_method(cfg: FitConfig, frames: FrameSet, receivers) -> str:
-    """``cfg.method`` with ``auto`` decided by the data: ``depth_map`` for a relief (one
-    camera looking straight down at a surface that fills its view, no floor: every pixel
-    sees the one surface there is, and a density box has no floor to stand it on), else
-    ``fit``. On objects standing on a floor the density fit did better on the generated
-    overhead scenes (docs/validation.md), and an oblique camera sees an object's front
-    only, where the density fit lets the shadows shape its back."""
-    if cfg.method != "auto":
-        if cfg.method == "depth_map" and len(frames.cameras) != 1:
-            raise DatasetError(f"method 'depth_map' needs one camera; the dataset has "
-                               f"{len(frames.cameras)}")
-        return cfg.method
-    return "depth_map" if len(frames.cameras) == 1 and not receivers and \
-        looks_down(frames.cameras[0], receivers) else "fit"
-
-
-def dataset_method(cfg: FitConfig, dataset: Dataset) -> str:
-    """:func:`resolved_method` for a dataset before its frames are loaded (the CLI's
-    note): its cameras are its frames' distinct poses."""
-    from types import SimpleNamespace
-
-    poses = {tuple(np.round(np.asarray(f.c2w), 9).ravel()): f.c2w for f in dataset.frames}
-    cameras = SimpleNamespace(cameras=np.stack(list(poses.values())))
-    try:
-        return resolved_method(cfg, cameras, dataset.receivers)
-    except DatasetError:
-        return cfg.method
-
-
-def looks_down(c2w: np.ndarray, receivers) -> bool:
-    """Whether a camera's axis is within :data:`LOOKS_DOWN_DEG` of the first receiver's
-    normal, or without receivers of a coordinate axis."""
-    forward = -np.asarray(c2w)[:3, 2]
-    forward = forward / np.linalg.norm(forward)
-    if receivers:
-        normal = np.asarray(receivers[0].normal, np.float64)
-        cos = abs(forward @ normal) / np.linalg.norm(normal)
-    else:
-        cos = np.abs(forward).max()
-    return bool(cos >= np.cos(np.radians(LOOKS_DOWN_DEG)))
 
 
 def fit_view_depth(state: FitState, on_stage=None, on_step=None) -> FitState:
     """The depth-map fit of a one-camera dataset, at the masks' own resolution."""
     cfg, ds = state.cfg, state.dataset
+    state.method, state.trainer, state.prune = "depth_map", None, {}
     frames = load_frames(ds, ds.frames[0].intrinsics.w, cfg.data.holdout_every,
                          cfg.data.views)
     lights = light_positions(ds.lights, state.bounds)
@@ -337,9 +344,7 @@ def evaluate(state: FitState) -> RunMetrics:
     out.surface_optical_depth = cfg.mesh.surface_optical_depth
     out.prune = state.prune or None
     out.hull = state.hull_check
-    if has_view_truth(state.dataset, state.gt, len(state.frames.cameras)):
-        out.view = view_metrics(state.dataset, {"fit": state.mesh, "carve": state.carve_mesh,
-                                                "flat floor": None}, gt_mesh=state.gt)
+    _view_and_choice(state, out)
     out.undetermined = undetermined(state.open_space,
                                     ev.view(state.grid).sigma_numpy() >= out.density_level)
     return out
@@ -355,13 +360,17 @@ def evaluate_depth_map(state: FitState, out: RunMetrics) -> RunMetrics:
     out.fit.mask_iou = state.depth.heldout.get("mask_iou")
     out.fit.pixel_error = state.depth.heldout.get("pixel_error")
     out.hull = state.hull_check
-    if has_view_truth(state.dataset, state.gt, len(state.frames.cameras)):
-        out.view = view_metrics(state.dataset, {"fit": state.depth.z_depth(),
-                                                "carve": state.carve_mesh, "flat floor": None},
-                                gt_mesh=state.gt)
+    _view_and_choice(state, out)
     out.undetermined = undetermined(nearest_resampled(state.open_space, state.grid.res),
                                     state.grid.sigma_numpy() > 0)
     return out
+
+
+def _view_and_choice(state: FitState, out: RunMetrics) -> None:
+    """The view metrics (when the dataset has a view truth) and ``auto``'s choice."""
+    out.method_choice = state.choice
+    if has_view_truth(state.dataset, state.gt, len(state.frames.cameras)):
+        out.view = view_metrics(state.dataset, view_sources(state), gt_mesh=state.gt)
 
 
 def run_fit(source, out, cfg: FitConfig, resume: bool = False, data_root=Path("data"),

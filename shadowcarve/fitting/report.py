@@ -8,6 +8,7 @@ import numpy as np
 import trimesh
 
 from .mesh import SURFACE_OPTICAL_DEPTH
+from .methods import METHOD_NAMES
 
 
 def plot_history(history, path: Path) -> None:
@@ -143,6 +144,24 @@ def mesh_line(metrics: dict) -> str:
             f", cut from the marched field, then {pairs} Taubin smoothing pairs).")
 
 
+def choice_lines(metrics: dict) -> list[str]:
+    """Which of the two methods ``auto`` fitted was kept, and why."""
+    choice = metrics.get("method_choice")
+    if not choice:
+        return []
+    kept = choice["kept"]
+    other = next(m for m in choice["candidates"] if m != kept)
+    cands = choice["candidates"]
+    score = {m: format_metric(c.get("mask_iou", "—")) for m, c in cands.items()}
+    secs = {m: sum(c.get("stages_s", [])) for m, c in cands.items()}
+    return [f"Method (`auto`, one camera looking straight down): both the density fit and the "
+            f"depth map were fitted; kept the {METHOD_NAMES[kept]}, whose prediction of the "
+            f"held-out masks agrees better with them (mask IoU {score[kept]} against "
+            f"{score[other]}; their stages took {secs[kept]:.1f} and {secs[other]:.1f} s; the "
+            f"{METHOD_NAMES[other]}'s mesh is mesh_{other}.ply). The stage times above are "
+            f"the {METHOD_NAMES[kept]}'s.", ""]
+
+
 def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) -> None:
     """``report.md``: the metrics table, the timings and the figures."""
     lines = [f"# shadowcarve fit: {metrics.get('input', '')}", ""]
@@ -162,7 +181,7 @@ def write_report(path: Path, metrics: dict, cfg_text: str, images: list[str]) ->
               (f"Working image width: {metrics.get('image_width', '?')} px. "
                f"Bounds ({metrics['bounds_from']}): {metrics['bounds']}. " + mesh_line(metrics)),
               ""]
-    lines += view_lines(metrics) + evidence_lines(metrics)
+    lines += choice_lines(metrics) + view_lines(metrics) + evidence_lines(metrics)
     lines += [f"![{Path(img).stem}]({img})" for img in images]
     lines += ["", "## Configuration", "", "```toml", cfg_text.strip(), "```", ""]
     path.write_text("\n".join(lines))

@@ -238,6 +238,24 @@ class DepthMapShadows:
         v = -opaque_float(i.fl_y) * cam[1] / zs + opaque_float(i.cy)
         return z, u, v
 
+    def slope_change(self, theta, eps: float = 1e-3):
+        """Mean change of the surface's slope from node to node (a differentiable mi.Float
+        of one element): at each interior node the second differences of the depth along
+        u and v over the lateral node spacing on the far plane, their norm smoothed by
+        ``eps``. Zero on any plane; a step costs its height once at each of its edges."""
+        import mitsuba as mi
+
+        g = self.grid
+        nv, nu = g.shape
+        spacing = (g.u_range[1] - g.u_range[0]) / nu / g.intr.fl_x * g.far
+        rows, cols = np.meshgrid(np.arange(1, nv - 1), np.arange(1, nu - 1), indexing="ij")
+        i = (rows * nu + cols).ravel()
+        z = [self._depth(dr.gather(mi.Float, theta, uint_array(i + off)))
+             for off in (0, -1, 1, -nu, nu)]
+        d_u = (z[1] + z[2] - 2.0 * z[0]) / spacing
+        d_v = (z[3] + z[4] - 2.0 * z[0]) / spacing
+        return dr.mean(dr.sqrt(d_u * d_u + d_v * d_v + eps * eps) - eps)
+
     def surface_area(self, theta):
         """Area of the surface through the nodes as a height field over the far plane
         (two triangles per cell; each node at its pixel's lateral position on the far
