@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from shadowcarve.model import reference
-from shadowcarve.model.cells import pack, unpack_gradient
+from shadowcarve.model.cells import FIRST_SLOT, SOLID_SLOT, pack, unpack_gradient
 from shadowcarve.model.grid import DensityGrid
 from shadowcarve.model.march import march
 from shadowcarve.model.occupancy import Occupancy
@@ -35,10 +35,10 @@ def test_a_node_occupies_the_cells_it_is_a_corner_of():
     mask = np.zeros((4, 4, 4), bool)
     mask[1, 1, 1] = True
     occ = Occupancy.from_nodes(mask)
-    assert occ.n_cells == 8 and occ.slots == 9 and occ.share == pytest.approx(8 / 27)
+    assert occ.n_cells == 8 and occ.slots == 10 and occ.share == pytest.approx(8 / 27)
     slot = np.asarray(occ.slot).reshape(3, 3, 3)
-    assert np.all(slot[:2, :2, :2] > 0) and np.count_nonzero(slot) == 8
-    assert sorted(np.unique(slot[slot > 0])) == list(range(1, 9))
+    assert np.all(slot[:2, :2, :2] >= FIRST_SLOT) and np.count_nonzero(slot) == 8
+    assert sorted(np.unique(slot[slot > 0])) == list(range(FIRST_SLOT, FIRST_SLOT + 8))
     nodes = np.asarray(occ.nodes)
     assert len(nodes) == 27 and set(np.unravel_index(nodes, (4, 4, 4))[0]) == {0, 1, 2}
     corner = Occupancy.from_nodes(np.pad(np.ones((1, 1, 1), bool), ((0, 3),) * 3))
@@ -46,8 +46,8 @@ def test_a_node_occupies_the_cells_it_is_a_corner_of():
 
 
 def test_sparse_pack_is_the_dense_pack_of_its_cells():
-    """Slot s holds cell cells[s - 1]'s corners exactly as the dense copy; slot 0 is zero;
-    and unpacking is pack's transpose."""
+    """Slot s holds cell cells[s - FIRST_SLOT]'s corners exactly as the dense copy; the
+    empty and solid slots are zero without solid cells; and unpacking is pack's transpose."""
     import mitsuba as mi
 
     res, rng = 5, np.random.default_rng(1)
@@ -57,8 +57,8 @@ def test_sparse_pack_is_the_dense_pack_of_its_cells():
         fields = [mi.Float(x.astype(np.float32)) for x in xs]
         sparse = np.asarray(pack(fields, res, occ)).reshape(occ.slots, -1)
         dense = np.asarray(pack(fields, res)).reshape((res - 1) ** 3, -1)
-        np.testing.assert_array_equal(sparse[0], 0)
-        np.testing.assert_array_equal(sparse[1:], dense[np.asarray(occ.cells)])
+        np.testing.assert_array_equal(sparse[:FIRST_SLOT], 0)
+        np.testing.assert_array_equal(sparse[FIRST_SLOT:], dense[np.asarray(occ.cells)])
         y = rng.random(sparse.size)
         back = unpack_gradient(mi.Float(y.astype(np.float32)), res, channels, occ)
         lhs = float(sparse.ravel().astype(np.float64) @ y)
@@ -275,3 +275,123 @@ def test_the_occupancy_follows_the_density():
     near = ndimage.binary_dilation(np.kron(grown, np.ones((2, 2, 2))), np.ones((3, 3, 3)))
     assert fine[9, 9, 9] and not fine[2, 2, 2] and np.all(near[fine])
     assert np.all(marched_nonempty(np.full((4,) * 3, -30.0), -3.0, None, 1))  # nothing yet
+
+
+def solid_scene(res: int, seed: int):
+    """An opaque block (the fit's opaque start, perturbed) in frozen-empty space."""
+    from shadowcarve.fitting.carve import OPAQUE_PER_VOXEL
+    from shadowcarve.fitting.trainer import EMPTY_RAW
+
+    rng = np.random.default_rng(seed)
+    grid = DensityGrid(BOUNDS, res)
+    block = np.zeros((res,) * 3, bool)
+    block[2:res - 3, 3:res - 2, 2:res - 2] = True
+    sigma = OPAQUE_PER_VOXEL / grid.voxel_size * rng.uniform(0.5, 1.5, (res,) * 3)
+    raw = np.where(block, grid.activation.raw_for(sigma), EMPTY_RAW).astype(np.float32)
+    return DensityGrid(BOUNDS, res, raw, grid.activation), block
+
+
+@pytest.mark.parametrize("name", ["point", "directional"])
+def test_a_solid_inside_gives_the_dense_prediction_and_surface_gradients(name):
+    """Cells deep inside opaque density read one opaque slot: the predictions and the
+    gradients at the nodes that stay occupied are the dense ones."""
+    import mitsuba as mi
+    from scipy import ndimage
+
+    from shadowcarve.fitting.trainer import SOLID_CELL_DEPTH, marched_solid
+
+    res = 12
+    grid, block = solid_scene(res, 3)
+    nonempty = ndimage.binary_dilation(block, iterations=1)
+    solid = marched_solid(grid.sigma_numpy(), grid.voxel_size, 1) & nonempty
+    occ = Occupancy.from_nodes(nonempty, solid, SOLID_CELL_DEPTH / grid.voxel_size)
+    every = Occupancy.from_nodes(nonempty)
+    assert occ.n_solid > 0 and occ.n_cells + occ.n_solid == every.n_cells
+    slot = np.asarray(occ.slot)
+    assert np.count_nonzero(slot == SOLID_SLOT) == occ.n_solid
+    model = ShadowModel([LIGHTS[name]], [FLOOR], BOUNDS,
+                        ShadowConfig(beta=0.2, light_res_factor=3, shadow_bias_max_voxels=12.0))
+    O, D, _, _ = camera_rays(res=20)
+    target = mi.Float(np.random.default_rng(9).random(400).astype(np.float32))
+    results = []
+    for occupancy in (None, occ):
+        raw = mi.Float(np.asarray(dr.detach(grid.raw)))
+        dr.enable_grad(raw)
+        grid.raw = raw
+        pred = model.predict(grid, grid.sigma(), 0, O, D, occupancy=occupancy)
+        dr.backward(dr.sum(dr.square(pred.shadow - target)))
+        results.append((np.asarray(dr.detach(pred.shadow)), np.asarray(dr.detach(pred.depth)),
+                        np.asarray(dr.grad(raw))))
+    (s0, d0, g0), (s1, d1, g1) = results
+    assert s0.max() > 0.3 and s0.min() < 0.1
+    np.testing.assert_allclose(s1, s0, atol=2e-6)
+    np.testing.assert_allclose(d1, d0, rtol=1e-5, atol=1e-6)
+    kept = np.asarray(occ.nodes)
+    scale = np.abs(g0[kept]).max()
+    assert scale > 1e-4
+    np.testing.assert_allclose(g1[kept], g0[kept], rtol=1e-4, atol=1e-5 * scale)
+    # The nodes left out are those no ray reaches: their dense gradient is nothing.
+    left_out = np.setdiff1d(np.asarray(every.nodes), kept)
+    assert len(left_out) > 0 and np.abs(g0[left_out]).max() < 1e-5 * scale
+
+
+def brute_force_distance(tau: np.ndarray, cap: float) -> np.ndarray:
+    """Dijkstra over the 26-neighbour moves of ``trainer.optical_distance``, from empty
+    nodes and from outside the grid."""
+    import heapq
+    import itertools
+
+    from scipy import ndimage
+
+    cost = ndimage.grey_erosion(tau, size=(3, 3, 3), mode="constant", cval=0.0)
+    res = tau.shape[0]
+    dist = np.full(tau.shape, np.inf)
+    heap = []
+    for n in itertools.product(range(res), repeat=3):
+        on_border = min(n) == 0 or max(n) == res - 1
+        start = 0.0 if cost[n] <= 0 else (cost[n] if on_border else np.inf)
+        if start < dist[n]:
+            dist[n] = start
+            heapq.heappush(heap, (start, n))
+    moves = [m for m in itertools.product((-1, 0, 1), repeat=3) if any(m)]
+    while heap:
+        d, n = heapq.heappop(heap)
+        if d > dist[n]:
+            continue
+        for m in moves:
+            q = tuple(a + b for a, b in zip(n, m))
+            if min(q) < 0 or max(q) >= res:
+                continue
+            if d + cost[q] < dist[q]:
+                dist[q] = d + cost[q]
+                heapq.heappush(heap, (dist[q], q))
+    return np.minimum(dist, cap)
+
+
+def test_the_optical_distance_is_the_shortest_path_s():
+    from shadowcarve.fitting.trainer import optical_distance
+
+    rng = np.random.default_rng(4)
+    tau = np.zeros((11, 11, 11))
+    tau[1:10, 1:10, 1:10] = rng.uniform(1.5, 3.0, (9, 9, 9))
+    tau[5, 1:5, 5] = 0.0  # a tunnel into the block
+    got = optical_distance(tau, 12.0)
+    np.testing.assert_allclose(got, brute_force_distance(tau, 12.0), rtol=1e-5, atol=1e-5)
+    assert got.max() > 3.0 and got[5, 3, 5] == 0.0 and got[5, 6, 5] < got[6, 6, 5]
+
+
+def test_solid_nodes_are_deep_inside_opaque_density():
+    from shadowcarve.fitting.trainer import SOLID_DEPTH, marched_solid, optical_distance
+
+    res, h = 12, 0.1
+    sigma = np.zeros((res,) * 3)
+    sigma[1:11, 1:11, 1:11] = 0.4 * SOLID_DEPTH / h
+    solid = marched_solid(sigma, h, 1)
+    np.testing.assert_array_equal(solid, optical_distance(sigma * h, SOLID_DEPTH) >= SOLID_DEPTH)
+    # The block's outer layer costs nothing (its neighbourhoods reach empty space), each
+    # layer in 0.4 of the depth: the third layer in is solid.
+    assert solid[6, 6, 6] and solid[6, 6, 4] and not solid[6, 6, 3]
+    fine = marched_solid(sigma, h, 2)
+    assert fine.shape == (2 * res,) * 3 and fine.any()
+    coarse = np.kron(solid, np.ones((2, 2, 2), bool))
+    assert np.all(coarse[fine])  # a marched node is solid only among solid fit nodes

@@ -46,6 +46,12 @@ MAX_HULL_SHARE = 0.75
 #: density can spread into the space next to it before the next rebuild.
 OCCUPANCY_EVERY = 32
 OCCUPANCY_BAND = 2
+#: Inside a solid the sparse path marches one opaque cell instead of the fitted ones:
+#: where every way in from empty space crosses an optical depth of at least SOLID_DEPTH, a
+#: ray arrives with exp(-12) ~ 6e-6 of itself, which no mask can tell from nothing.
+SOLID_DEPTH = 12.0
+#: Optical depth per marched voxel of that opaque cell.
+SOLID_CELL_DEPTH = 30.0
 #: ``model.sparse = "auto"`` marches sparsely from this many marched nodes per axis and
 #: at most this share of occupied cells: below, the indirection costs about what it
 #: saves (docs/performance.md, "The sparse path").
@@ -102,8 +108,6 @@ def marched_nonempty(raw: np.ndarray, floor: float, allowed: np.ndarray | None,
     -------
     numpy.ndarray of bool, shape (R * factor,) * 3
     """
-    import mitsuba as mi
-
     dense = raw > floor
     nonempty = ndimage.binary_dilation(dense, iterations=OCCUPANCY_BAND) if dense.any() \
         else np.ones_like(dense)
@@ -111,10 +115,71 @@ def marched_nonempty(raw: np.ndarray, floor: float, allowed: np.ndarray | None,
         nonempty &= allowed > 0
     if factor == 1:
         return nonempty
-    res = raw.shape[0]
-    fine = dr.resample(mi.TensorXf(float_array(nonempty.astype(np.float32)), shape=(res,) * 3),
+    return _upsampled(nonempty, factor) > 0
+
+
+def _upsampled(mask: np.ndarray, factor: int) -> np.ndarray:
+    """A node mask's linear upsampling ``factor`` times finer (``DensityGrid.marched``)."""
+    import mitsuba as mi
+
+    res = mask.shape[0]
+    fine = dr.resample(mi.TensorXf(float_array(mask.astype(np.float32)), shape=(res,) * 3),
                        (res * factor,) * 3, filter="linear")
-    return np.asarray(fine.array).reshape((res * factor,) * 3) > 0
+    return np.asarray(fine.array).reshape((res * factor,) * 3)
+
+
+def optical_distance(tau: np.ndarray, cap: float) -> np.ndarray:
+    """A lower bound on the optical depth any path from empty space (or from outside the
+    grid) crosses to reach each node, capped at ``cap``.
+
+    A path moves one node at a time to any of the 26 neighbours and pays, per move, the
+    least optical depth of the 27 nodes around where it arrives: no less than the field
+    along any straight segment between them (density between nodes is interpolated from
+    theirs, through a monotone activation), and a move of up to sqrt(3) voxels is paid as
+    one. Iterated until nothing changes.
+
+    Parameters
+    ----------
+    tau : numpy.ndarray, shape (R, R, R)
+        Optical depth across one voxel at each node, [z, y, x].
+    """
+    cost = ndimage.grey_erosion(tau, size=(3, 3, 3), mode="constant", cval=0.0)
+    dist = np.where(cost <= 0.0, 0.0, cap).astype(np.float32)
+    cost = cost.astype(np.float32)
+    for _ in range(tau.shape[0] ** 2):
+        step = np.minimum(ndimage.grey_erosion(dist, size=(3, 3, 3), mode="constant",
+                                               cval=0.0) + cost, cap)
+        new = np.minimum(dist, step)
+        if np.array_equal(new, dist):
+            break
+        dist = new
+    return dist
+
+
+def marched_solid(sigma: np.ndarray, voxel: float, factor: int) -> np.ndarray:
+    """The marched nodes no ray reaches with a share of itself that matters: every fit node
+    their value is interpolated from lies at an optical distance of SOLID_DEPTH or more
+    (:func:`optical_distance`).
+
+    Parameters
+    ----------
+    sigma : numpy.ndarray, shape (R, R, R)
+        Extinction at the fit's nodes, [z, y, x].
+    voxel : float
+        The fit grid's smallest node spacing, world units.
+    factor : int
+        Marched nodes per fit node along an axis.
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (R * factor,) * 3
+    """
+    deep = optical_distance(sigma * voxel, SOLID_DEPTH) >= SOLID_DEPTH
+    if factor == 1:
+        return deep
+    # The activation is monotone, so a marched node interpolated from deep nodes only is
+    # at least as dense as the least of them.
+    return _upsampled(deep, factor) >= 1.0 - 1e-6
 
 
 class Trainer:
@@ -185,7 +250,10 @@ class Trainer:
                                     self.cfg.model.supersample)
         if nonempty.shape[0] < 2:
             return None
-        occupancy = Occupancy.from_nodes(nonempty)
+        factor = self.cfg.model.supersample
+        solid = marched_solid(self.grid.sigma_numpy(), self.grid.voxel_size, factor) & nonempty
+        occupancy = Occupancy.from_nodes(nonempty, solid,
+                                         SOLID_CELL_DEPTH * factor / self.grid.voxel_size)
         self.occupied_share = occupancy.share
         return occupancy if sparse_pays(self.cfg.model.sparse, occupancy.res,
                                         occupancy.share) else None

@@ -16,8 +16,13 @@ from __future__ import annotations
 
 import drjit as dr
 
+from .jit import opaque_float
+
 #: Corner offsets (dz, dy, dx) in packing order.
 CORNERS = tuple((dz, dy, dx) for dz in (0, 1) for dy in (0, 1) for dx in (0, 1))
+#: A sparse copy's slots (:mod:`shadowcarve.model.occupancy`): every empty cell reads slot
+#: 0, every solid cell slot 1; occupied cells start at FIRST_SLOT.
+EMPTY_SLOT, SOLID_SLOT, FIRST_SLOT = 0, 1, 2
 
 
 def cells_per_axis(res: int) -> int:
@@ -71,7 +76,7 @@ def interpolate(corners, frac):
 
 def _cell_coords(res: int, channels: int, occupancy=None):
     """Per packed entry: the node it copies, its channel, and whether it is a real cell
-    (False for a sparse copy's empty slot 0)."""
+    (False for a sparse copy's empty and solid slots)."""
     import mitsuba as mi
 
     cells = cells_per_axis(res)
@@ -80,7 +85,7 @@ def _cell_coords(res: int, channels: int, occupancy=None):
     channel = idx % channels
     if occupancy is not None:  # the corners' nodes are tabulated
         entry = idx // channels
-        return dr.gather(mi.UInt32, occupancy.corners, entry), channel, entry >= 8
+        return dr.gather(mi.UInt32, occupancy.corners, entry), channel, entry >= 8 * FIRST_SLOT
     corner = (idx // channels) % 8
     cell = idx // (8 * channels)
     real = mi.Bool(True)
@@ -100,7 +105,8 @@ def pack(nodes: list, res: int, occupancy=None):
         Each of size ``res**3``; with several, their values are interleaved
         per corner (``channels`` floats per corner).
     occupancy : Occupancy, optional
-        Pack only its occupied cells, after an all-zero slot 0 (see
+        Pack only its occupied cells, after an all-zero slot 0 and the solid slot 1, whose
+        first field is ``occupancy.solid_sigma`` and the others zero (see
         :mod:`shadowcarve.model.occupancy`); every cell by default.
 
     Returns
@@ -115,6 +121,10 @@ def pack(nodes: list, res: int, occupancy=None):
     out = dr.gather(mi.Float, nodes[0], node, real)
     for c in range(1, len(nodes)):
         out = dr.select(channel == c, dr.gather(mi.Float, nodes[c], node, real), out)
+    if occupancy is not None and occupancy.n_solid:
+        solid = (dr.arange(mi.UInt32, dr.width(out)) // (8 * len(nodes)) == SOLID_SLOT) & \
+            (channel == 0)
+        out = dr.select(solid, opaque_float(occupancy.solid_sigma), out)
     return out
 
 
@@ -169,7 +179,7 @@ def _unpack_sparse(packed_grad, res: int, channels: int, occupancy) -> list:
         valid = (ci >= 0) & (cj >= 0) & (ck >= 0) & (ci < cells) & (cj < cells) & (ck < cells)
         slot = dr.gather(mi.UInt32, occupancy.slot, mi.UInt32((ck * cells + cj) * cells + ci),
                          valid)
-        valid &= slot > 0
+        valid &= slot >= FIRST_SLOT
         base = (slot * 8 + corner) * channels
         for c in range(channels):
             found[c] += dr.gather(mi.Float, packed_grad, base + c, valid)

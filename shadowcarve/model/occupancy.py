@@ -1,12 +1,15 @@
 """Which cells of a marched grid can hold density: the sparse path's index.
 
 A fit freezes space that carving proved empty at a negligible density, so the cells
-all of whose corners lie there contribute nothing to any ray. An :class:`Occupancy`
-lists the other cells; the marchers then read and write a corner-packed copy of
-those cells only (:func:`shadowcarve.model.cells.pack` with an occupancy), plus
-one all-zero cell that every empty cell maps to. So the packed grids, their
-per-thread gradient copies and their reductions — most of a large step's time —
-cost in proportion to the occupied cells, not to the box.
+all of whose corners lie there contribute nothing to any ray. Inside an opaque solid,
+behind a few voxels of opaque density, no camera or light ray arrives with more than a
+negligible share of itself, so those cells cannot change a prediction either. An
+:class:`Occupancy` lists the other cells; the marchers then read and write a
+corner-packed copy of those cells only (:func:`shadowcarve.model.cells.pack` with an
+occupancy), plus one all-zero cell that every empty cell maps to and one opaque cell
+(``solid_sigma``, no visibility) that every solid cell maps to. So the packed grids, their
+per-thread gradient copies and their reductions — most of a large step's time — cost in
+proportion to the occupied cells near the surface, not to the box or the volume.
 
 Index conventions are those of :mod:`shadowcarve.model.cells`.
 """
@@ -17,10 +20,9 @@ from dataclasses import dataclass
 
 import drjit as dr
 import numpy as np
-
 from scipy import ndimage
 
-from .cells import CORNERS, cells_per_axis
+from .cells import CORNERS, EMPTY_SLOT, FIRST_SLOT, SOLID_SLOT, cells_per_axis
 from .jit import float_array, uint_array
 
 #: Cells per side of a brick, the unit in which rays find where occupied space begins
@@ -32,22 +34,28 @@ BRICK = 4
 class Occupancy:
     """The occupied cells of a grid of ``res`` nodes per axis.
 
-    Build with :meth:`from_nodes`. Slot 0 of a packed copy is the empty cell;
-    occupied cell ``cells[s - 1]`` is slot ``s``.
+    Build with :meth:`from_nodes`. Slot 0 of a packed copy is the empty cell, slot 1 the
+    solid one; occupied cell ``cells[s - FIRST_SLOT]`` is slot ``s``.
     """
 
     res: int
     """Nodes per axis of the grid it indexes."""
     slot: object
-    """mi.UInt32, size ``cells_per_axis(res)**3``: each cell's packed slot (0: empty)."""
+    """mi.UInt32, size ``cells_per_axis(res)**3``: each cell's packed slot (0: empty,
+    1: solid)."""
     cells: object
     """mi.UInt32, size ``n_cells``: the occupied cells' indices, by slot."""
     nodes: object
     """mi.UInt32: every node that is a corner of an occupied cell, ascending."""
     corners: object
-    """mi.UInt32, size ``slots * 8``: the node of each packed corner (slot 0: node 0)."""
+    """mi.UInt32, size ``slots * 8``: the node of each packed corner (slots 0 and 1:
+    node 0)."""
     n_cells: int
     """Number of occupied cells."""
+    n_solid: int
+    """Number of solid cells (in no ray's reach behind opaque density)."""
+    solid_sigma: float
+    """Extinction a packed copy holds at the solid cell's corners (0 without solid cells)."""
     bricks: object
     """mi.Float, size ``brick_res**3`` ([z, y, x]): 1 for a brick of :data:`BRICK`³ cells
     that holds or touches an occupied cell (grown by one brick), else 0."""
@@ -56,8 +64,8 @@ class Occupancy:
 
     @property
     def slots(self) -> int:
-        """Cells in a packed copy: the occupied ones and the empty one."""
-        return self.n_cells + 1
+        """Cells in a packed copy: the occupied ones, the empty one and the solid one."""
+        return self.n_cells + FIRST_SLOT
 
     @property
     def share(self) -> float:
@@ -65,29 +73,43 @@ class Occupancy:
         return self.n_cells / cells_per_axis(self.res) ** 3
 
     @classmethod
-    def from_nodes(cls, nonempty: np.ndarray) -> "Occupancy":
-        """The cells with at least one corner where density may be non-negligible.
+    def from_nodes(cls, nonempty: np.ndarray, solid: np.ndarray | None = None,
+                   solid_sigma: float = 0.0) -> "Occupancy":
+        """The cells with at least one corner where density may be non-negligible and not
+        all corners solid.
 
         Parameters
         ----------
         nonempty : numpy.ndarray of bool, shape (R, R, R)
             [z, y, x]: nodes whose density may be more than negligible.
+        solid : numpy.ndarray of bool, shape (R, R, R), optional
+            Nodes behind enough opaque density that no ray reaches them with a share of
+            itself that matters; a cell whose 8 corners all are reads ``solid_sigma``.
+        solid_sigma : float
+            Extinction of the solid cell, world units^-1 (opaque within a sample).
         """
         nonempty = np.asarray(nonempty, bool)
         res = nonempty.shape[0]
         if nonempty.shape != (res,) * 3 or res < 2:
             raise ValueError(f"need a cubic node mask of at least 2 per axis, got {nonempty.shape}")
         cells = cells_per_axis(res)
-        occupied = np.zeros((cells,) * 3, bool)
+        reached = np.zeros((cells,) * 3, bool)
         for dz, dy, dx in CORNERS:
-            occupied |= nonempty[dz:dz + cells, dy:dy + cells, dx:dx + cells]
+            reached |= nonempty[dz:dz + cells, dy:dy + cells, dx:dx + cells]
+        inside = np.zeros((cells,) * 3, bool)
+        if solid is not None and np.any(solid):
+            solid = np.asarray(solid, bool)
+            inside[...] = True
+            for dz, dy, dx in CORNERS:
+                inside &= solid[dz:dz + cells, dy:dy + cells, dx:dx + cells]
+        occupied = reached & ~inside
         flat = np.flatnonzero(occupied)
-        slot = np.zeros(cells**3, np.uint32)
-        slot[flat] = np.arange(1, flat.size + 1, dtype=np.uint32)
+        slot = np.where(inside.ravel(), SOLID_SLOT, EMPTY_SLOT).astype(np.uint32)
+        slot[flat] = np.arange(FIRST_SLOT, flat.size + FIRST_SLOT, dtype=np.uint32)
         k, j, i = (a.astype(np.uint32) for a in np.unravel_index(flat, (cells,) * 3))
-        corners = np.zeros((flat.size + 1, 8), np.uint32)
+        corners = np.zeros((flat.size + FIRST_SLOT, 8), np.uint32)
         for c, (dz, dy, dx) in enumerate(CORNERS):
-            corners[1:, c] = ((k + dz) * res + j + dy) * res + i + dx
+            corners[FIRST_SLOT:, c] = ((k + dz) * res + j + dy) * res + i + dx
         # A node is a corner of an occupied cell when one of the 8 cells around it is.
         touched = np.zeros((res,) * 3, bool)
         for dz, dy, dx in CORNERS:
@@ -95,11 +117,14 @@ class Occupancy:
         nodes = np.flatnonzero(touched)
         n_bricks = -(-cells // BRICK)
         padded = np.zeros((n_bricks * BRICK,) * 3, bool)
-        padded[:cells, :cells, :cells] = occupied
+        # Rays march through solid cells too: that is where they end.
+        padded[:cells, :cells, :cells] = occupied | inside
         bricks = padded.reshape(n_bricks, BRICK, n_bricks, BRICK, n_bricks, BRICK).any((1, 3, 5))
         bricks = ndimage.binary_dilation(bricks, np.ones((3, 3, 3), bool))
+        n_solid = int(np.count_nonzero(inside))
         return cls(res=res, slot=uint_array(slot), cells=uint_array(flat),
                    nodes=uint_array(nodes), corners=uint_array(corners), n_cells=int(flat.size),
+                   n_solid=n_solid, solid_sigma=float(solid_sigma) if n_solid else 0.0,
                    bricks=float_array(bricks.astype(np.float32)), brick_res=n_bricks)
 
     def lookup(self, cell):
