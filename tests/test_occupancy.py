@@ -124,11 +124,29 @@ def scene(res: int, seed: int):
     return DensityGrid(BOUNDS, res, raw.astype(np.float32)), mask
 
 
+def dense_and_sparse(grid: DensityGrid, model: ShadowModel, occupancy: Occupancy) -> list:
+    """Shadow, depth and the raw values' gradient of a loss, on the dense path and then on
+    the sparse one (flat NumPy arrays)."""
+    import mitsuba as mi
+
+    O, D, _, _ = camera_rays(res=20)
+    target = mi.Float(np.random.default_rng(9).random(400).astype(np.float32))
+    results = []
+    for occ in (None, occupancy):
+        raw = mi.Float(np.asarray(dr.detach(grid.raw)))
+        dr.enable_grad(raw)
+        grid.raw = raw
+        pred = model.predict(grid, grid.sigma(), 0, O, D, occupancy=occ)
+        dr.backward(dr.sum(dr.square(pred.shadow - target)))
+        results.append((np.asarray(dr.detach(pred.shadow)), np.asarray(dr.detach(pred.depth)),
+                        np.asarray(dr.grad(raw))))
+    return results
+
+
 @pytest.mark.parametrize("test, bias_max", [("transmittance", 0.0), ("transmittance", 12.0),
                                             ("depth", 0.0)])
 @pytest.mark.parametrize("name", ["point", "directional"])
 def test_sparse_prediction_and_gradients_equal_the_dense_ones(test, bias_max, name):
-    import mitsuba as mi
 
     res = 8
     grid, mask = scene(res, 8)
@@ -137,19 +155,8 @@ def test_sparse_prediction_and_gradients_equal_the_dense_ones(test, bias_max, na
     model = ShadowModel([LIGHTS[name]], [FLOOR], BOUNDS,
                         ShadowConfig(test=test, beta=0.2, light_res_factor=3,
                                      shadow_bias_max_voxels=bias_max))
-    O, D, _, _ = camera_rays(res=20)
-    target = mi.Float(np.random.default_rng(9).random(400).astype(np.float32))
-    results = []
-    for occupancy in (None, occ):
-        raw = mi.Float(np.asarray(dr.detach(grid.raw)))
-        dr.enable_grad(raw)
-        grid.raw = raw
-        pred = model.predict(grid, grid.sigma(), 0, O, D, occupancy=occupancy)
-        loss = dr.sum(dr.square(pred.shadow - target))
-        dr.backward(loss)
-        results.append((np.asarray(dr.detach(pred.shadow)), np.asarray(dr.detach(pred.depth)),
-                        np.asarray(dr.grad(raw)).reshape((res,) * 3)))
-    (s0, d0, g0), (s1, d1, g1) = results
+    (s0, d0, g0), (s1, d1, g1) = dense_and_sparse(grid, model, occ)
+    g0, g1 = g0.reshape((res,) * 3), g1.reshape((res,) * 3)
     assert s0.max() > 0.3
     np.testing.assert_allclose(s1, s0, atol=2e-6)
     np.testing.assert_allclose(d1, d0, rtol=1e-5, atol=1e-6)
@@ -295,7 +302,6 @@ def solid_scene(res: int, seed: int):
 def test_a_solid_inside_gives_the_dense_prediction_and_surface_gradients(name):
     """Cells deep inside opaque density read one opaque slot: the predictions and the
     gradients at the nodes that stay occupied are the dense ones."""
-    import mitsuba as mi
     from scipy import ndimage
 
     from shadowcarve.fitting.trainer import SOLID_CELL_DEPTH, marched_solid
@@ -311,18 +317,7 @@ def test_a_solid_inside_gives_the_dense_prediction_and_surface_gradients(name):
     assert np.count_nonzero(slot == SOLID_SLOT) == occ.n_solid
     model = ShadowModel([LIGHTS[name]], [FLOOR], BOUNDS,
                         ShadowConfig(beta=0.2, light_res_factor=3, shadow_bias_max_voxels=12.0))
-    O, D, _, _ = camera_rays(res=20)
-    target = mi.Float(np.random.default_rng(9).random(400).astype(np.float32))
-    results = []
-    for occupancy in (None, occ):
-        raw = mi.Float(np.asarray(dr.detach(grid.raw)))
-        dr.enable_grad(raw)
-        grid.raw = raw
-        pred = model.predict(grid, grid.sigma(), 0, O, D, occupancy=occupancy)
-        dr.backward(dr.sum(dr.square(pred.shadow - target)))
-        results.append((np.asarray(dr.detach(pred.shadow)), np.asarray(dr.detach(pred.depth)),
-                        np.asarray(dr.grad(raw))))
-    (s0, d0, g0), (s1, d1, g1) = results
+    (s0, d0, g0), (s1, d1, g1) = dense_and_sparse(grid, model, occ)
     assert s0.max() > 0.3 and s0.min() < 0.1
     np.testing.assert_allclose(s1, s0, atol=2e-6)
     np.testing.assert_allclose(d1, d0, rtol=1e-5, atol=1e-6)
