@@ -215,3 +215,11 @@ def test_overhead_table_has_a_row_per_entry_and_the_mean_and_worst():
     assert lines[2].startswith("| relief_0 | depth_map | 0.100 / 0.500 / 0.600 | 10.0 / 30.0")
     assert "| **mean** | | 0.200 / 0.500 / 0.600 | 15.0 / 30.0 / 40.0 | 0.300 / 0.100" in lines[4]
     assert "| **worst** | | 0.300 / 0.500 / 0.600 | 20.0 / 30.0 / 40.0 | 0.200 / 0.100" in lines[5]
+
+
+def test_dense_parts_times_each_part():
+    done = subprocess.run([sys.executable, "scripts/bench_dense_parts.py", "8", "--repeats",
+                           "1"], capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert done.returncode == 0, done.stderr
+    row = done.stdout.strip().splitlines()[-1].split("|")
+    assert row[1].strip() == "8³" and all(float(x) >= 0 for x in row[2:4])
