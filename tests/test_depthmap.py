@@ -327,3 +327,30 @@ def test_slope_change_is_zero_on_planes_and_matches_a_numpy_reference():
     grad = check_gradient(lambda x: model.slope_change(x, eps=0.5), theta, eps=1e-3,
                           n_check=10)
     assert np.abs(grad).max() > 0
+
+
+def test_depth_heights_invert_the_depth_map():
+    from shadowcarve.fitting.depth_map import depth_heights
+
+    grid = overhead_grid()
+    theta = bump(grid).reshape(grid.shape)
+    z = grid.pixel_depth(theta)
+    back = depth_heights(z, grid)
+    assert back.shape == grid.shape and back.min() >= 0 and back.max() <= 1
+    np.testing.assert_allclose(back[2:-2, 2:-2], theta[2:-2, 2:-2], atol=0.03)
+
+
+def test_on_a_floor_auto_refines_the_density_fit_s_depth(tmp_path):
+    """With a floor the density fit runs first; the depth map starts from its depth and
+    runs only its finest stage."""
+    import shadowcarve
+
+    data = overhead_box_dataset(tmp_path)
+    grid = [{"resolution": 16, "sigma_px": 1.0, "iterations": 60, "lr": 0.3}]
+    result = shadowcarve.fit(data, out=tmp_path / "run", renders=False,
+                             overrides={**SHORT, "stages": grid})
+    candidates = result.metrics["method_choice"]["candidates"]
+    assert list(candidates) == ["fit", "depth_map"]
+    assert len(candidates["depth_map"]["stages_s"]) == 1
+    assert result.metrics["view"]["fit"]["depth_error"] < \
+        0.5 * result.metrics["view"]["flat floor"]["depth_error"]

@@ -240,6 +240,10 @@ class DepthMapConfig:
     """Weight of the mean change of slope from node to node in the loss
     (``DepthMapShadows.slope_change``): among the surfaces the masks allow it prefers the
     one made of the fewest planes."""
+    refine_density_fit: bool = True
+    """Where ``method = "auto"`` fits the density grid first (a floor is seen) and it
+    predicts some of the held-out shadows, start the depth map from its depth and run only
+    the finest stage."""
     finest_from_masks: bool = True
     """Skip the stages whose nodes are closer than the working pixel the masks call for
     (``data.max_thin_fraction``'s rule, ``frames.working_width`` from 32 px up): nodes

@@ -96,6 +96,17 @@ def hull_heights(hull: np.ndarray, bounds: Bounds, grid: DepthGrid,
     return theta.astype(np.float32)
 
 
+def depth_heights(z: np.ndarray, grid: DepthGrid) -> np.ndarray:
+    """Each node's height (theta) of a z-depth map (h, w) at the node's pixel position,
+    the nearest pixel's outside the image; float (nv, nu) in [0, 1]."""
+    from scipy.ndimage import map_coordinates
+
+    u, v = grid.node_uv()
+    z_nodes = map_coordinates(np.asarray(z, np.float64), [v - 0.5, u - 0.5], order=1,
+                              mode="nearest")
+    return np.clip((grid.far - z_nodes) / (grid.far - grid.near), 0.0, 1.0).astype(np.float32)
+
+
 def _stage_grid(base: DepthGrid, node_px: float) -> DepthGrid:
     return base.resized((max(4, round(base.shape[0] / node_px)),
                          max(4, round(base.shape[1] / node_px))))
@@ -103,7 +114,8 @@ def _stage_grid(base: DepthGrid, node_px: float) -> DepthGrid:
 
 def fit_depth_map(frames: FrameSet, lights: np.ndarray, bounds: Bounds, cfg: DepthMapConfig,
                   seed: int = 0, on_stage=None, on_step=None,
-                  max_thin: float = 0.25, hull: np.ndarray | None = None) -> DepthMapResult:
+                  max_thin: float = 0.25, hull: np.ndarray | None = None,
+                  start_depth: np.ndarray | None = None) -> DepthMapResult:
     """Fit the depth map of ``frames``' one camera to its training masks.
 
     Parameters
@@ -123,10 +135,15 @@ def fit_depth_map(frames: FrameSet, lights: np.ndarray, bounds: Bounds, cfg: Dep
     hull : numpy.ndarray, optional
         A carved hull (bool [z, y, x] over ``bounds``) to start from
         (:func:`hull_heights`); without one the start is flat on the far plane.
+    start_depth : numpy.ndarray, optional
+        A z-depth per view pixel (h, w) to refine instead (:func:`depth_heights`): only
+        the finest stage runs.
     """
     rng = np.random.default_rng(seed)
     base = view_grid(frames, bounds)
     stages = used_stages(frames, cfg, max_thin)
+    if start_depth is not None:
+        stages = stages[-1:]
     train = np.flatnonzero(frames.train)
     n_px = frames.n_pixels
     per_step = min(cfg.lights_per_step, len(train))
@@ -137,7 +154,8 @@ def fit_depth_map(frames: FrameSet, lights: np.ndarray, bounds: Bounds, cfg: Dep
         start = time.perf_counter()
         grid = _stage_grid(base, stage.node_px)
         if theta is None:
-            theta = np.zeros(grid.shape, np.float32) if hull is None else \
+            theta = depth_heights(start_depth, grid) if start_depth is not None else \
+                np.zeros(grid.shape, np.float32) if hull is None else \
                 hull_heights(hull, bounds, grid)
         else:
             theta = np.clip(resize(theta, grid.shape, order=1, mode="edge"), 0.0, 1.0)

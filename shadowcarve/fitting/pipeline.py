@@ -204,7 +204,9 @@ def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
     for method in methods:
         stage_cb, step_cb = _shifted(on_stage, done), _shifted(on_step, done)
         if method == "depth_map":
-            fit_view_depth(state, stage_cb, step_cb)
+            start = _density_depth(state, candidates) if cfg.depth_map.refine_density_fit \
+                else None
+            fit_view_depth(state, stage_cb, step_cb, start)
         else:
             fit_density(state, out, resume, stage_cb, step_cb)
         done += len(state.times["stages_s"])
@@ -269,8 +271,20 @@ def fit_density(state: FitState, out=None, resume: bool = False, on_stage=None,
     return state
 
 
-def fit_view_depth(state: FitState, on_stage=None, on_step=None) -> FitState:
-    """The depth-map fit of a one-camera dataset, at the masks' own resolution."""
+def _density_depth(state: FitState, candidates: list) -> np.ndarray | None:
+    """The z-depth, from the one camera, of a density fit already made that predicts some
+    of the held-out shadows (None otherwise: an empty result gives nothing to refine)."""
+    from .view_metrics import mesh_z_depth
+
+    done = [c for c in candidates if c.method == "fit" and len(c.mesh.faces)
+            and c.heldout.get("mask_iou")]
+    return mesh_z_depth(done[0].mesh, state.dataset, 0) if done else None
+
+
+def fit_view_depth(state: FitState, on_stage=None, on_step=None,
+                   start_depth: np.ndarray | None = None) -> FitState:
+    """The depth-map fit of a one-camera dataset, at the masks' own resolution (refining
+    ``start_depth``, a z-depth per pixel, when given)."""
     cfg, ds = state.cfg, state.dataset
     state.method, state.trainer, state.prune = "depth_map", None, {}
     frames = load_frames(ds, ds.frames[0].intrinsics.w, cfg.data.holdout_every,
@@ -278,10 +292,11 @@ def fit_view_depth(state: FitState, on_stage=None, on_step=None) -> FitState:
     lights = light_positions(ds.lights, state.bounds)
     bounded = state.hull_check["trusted"] and float(state.hull.mean()) <= MAX_HULL_SHARE
     start = cfg.optim.start if cfg.optim.start != "auto" else "hull" if bounded else "empty"
-    state.hull_check["start"] = start
+    if start_depth is None:  # else the density fit's start stands
+        state.hull_check["start"] = start
     state.depth = fit_depth_map(frames, lights, state.bounds, cfg.depth_map, cfg.seed,
                                 on_stage, on_step, cfg.data.max_thin_fraction,
-                                state.hull if start == "hull" else None)
+                                state.hull if start == "hull" else None, start_depth)
     state.times["stages_s"] = state.depth.history.stage_times
     res = cfg.depth_map.mesh_resolution
     state.grid = as_density(state.depth, state.bounds, res)
