@@ -35,7 +35,7 @@ from .methods import Candidate, candidate_methods, choice_record, kept, view_sou
 from .region import hull_bounds, start_region
 from .runs import CHECKPOINT, check_resume, run_stamp
 from .trainer import MAX_HULL_SHARE, Trainer
-from .view_metrics import has_view_truth, view_metrics
+from .view_metrics import has_view_truth, mesh_z_depth, view_metrics
 
 #: A carved hull must cast this share of the observed shadows for the fit to stay in it.
 HULL_MIN_RECALL = 0.9
@@ -274,8 +274,6 @@ def fit_density(state: FitState, out=None, resume: bool = False, on_stage=None,
 def _density_depth(state: FitState, candidates: list) -> np.ndarray | None:
     """The z-depth, from the one camera, of a density fit already made that predicts some
     of the held-out shadows (None otherwise: an empty result gives nothing to refine)."""
-    from .view_metrics import mesh_z_depth
-
     done = [c for c in candidates if c.method == "fit" and len(c.mesh.faces)
             and c.heldout.get("mask_iou")]
     return mesh_z_depth(done[0].mesh, state.dataset, 0) if done else None
