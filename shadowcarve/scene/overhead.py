@@ -13,8 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .meshes import write_mesh_atomic
-from .shapes import SHAPES
-from .suite import SCENE_XML, SuiteEntry, emitters_xml
+from .suite import SCENE_XML, SuiteEntry, emitters_xml, entry_mesh
 
 #: The overhead variant (DeepShadow's setting): one camera straight down from this
 #: height, this many point lights around the object at this distance, elevations spread
@@ -55,11 +54,8 @@ def write_overhead_scene(entry: SuiteEntry, root, width: int = 128) -> Path:
     name = f"{entry.shape}_top" + ("" if entry.draw == 0 else f"_s{entry.draw}")
     folder = Path(root) / name
     xml = folder / f"{name}.xml"
-    mesh_path = folder / "meshes" / f"{entry.shape}.ply"
-    if xml.is_file() and mesh_path.is_file():
+    if entry_mesh(entry, folder, xml) is None:
         return xml
-    mesh = SHAPES[entry.shape][1](np.random.default_rng(entry.seed))
-    write_mesh_atomic(mesh, mesh_path)
     emitters = emitters_xml(overhead_light_positions(entry.seed, np.zeros(3)))
     body = SCENE_XML.format(name=name, category=entry.category, placement="overhead",
                        plural="s", shape=entry.shape, emitters=emitters)

@@ -128,6 +128,17 @@ up = [0.0, 1.0, 0.0]
 """
 
 
+def entry_mesh(entry: SuiteEntry, folder: Path, xml: Path):
+    """The entry's shape, generated and written to ``folder/meshes/SHAPE.ply``; None when
+    ``xml`` and that mesh already exist (a scene folder is a cache)."""
+    mesh_path = folder / "meshes" / f"{entry.shape}.ply"
+    if xml.is_file() and mesh_path.is_file():
+        return None
+    mesh = SHAPES[entry.shape][1](np.random.default_rng(entry.seed))
+    write_mesh_atomic(mesh, mesh_path)
+    return mesh
+
+
 def write_suite_scene(entry: SuiteEntry, root, width: int = 128, views: int = 100) -> Path:
     """Write the entry as ``root/NAME/NAME.xml`` (+ sidecar and mesh); returns the XML path.
 
@@ -135,11 +146,9 @@ def write_suite_scene(entry: SuiteEntry, root, width: int = 128, views: int = 10
     """
     folder = Path(root) / entry.name
     xml = folder / f"{entry.name}.xml"
-    mesh_path = folder / "meshes" / f"{entry.shape}.ply"
-    if xml.is_file() and mesh_path.is_file():
+    mesh = entry_mesh(entry, folder, xml)
+    if mesh is None:
         return xml
-    mesh = SHAPES[entry.shape][1](np.random.default_rng(entry.seed))
-    write_mesh_atomic(mesh, mesh_path)
     lo, hi = mesh.bounds
     centre = np.array([0.0, 0.5 * (lo[1] + hi[1]), 0.0])
     emitters = emitters_xml(light_positions(entry, centre))
