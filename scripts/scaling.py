@@ -5,10 +5,12 @@
     python scripts/scaling.py --axis grid --values 32 64 128
     python scripts/scaling.py --json                  # one JSON line per point
     python scripts/scaling.py --axis grid --sparse always --out runs/scaling_sparse.jsonl
+    python scripts/scaling.py --axis grid --values 256 --scene bunny_lights8 --supersample 1
 
 Each point runs in its own process (its peak memory is its own): it loads a bunny
-dataset, carves the hull (48^3), and runs one fit stage at the point's grid
-resolution for a few steps; it reports the set-up time (reading the masks, the
+dataset (``--scene``: another bundled scene at its own views and size), carves the
+hull (48^3), and runs one fit stage at the point's grid resolution for a few steps,
+the grid marched ``--supersample`` times finer (2, one light's default); it reports the set-up time (reading the masks, the
 signed-distance targets, carving), the median time of a step after the first
 (which compiles the kernels), and the peak resident memory. Views and image
 sizes other than the bundled 100 x 128 px are synthesised into
@@ -44,13 +46,13 @@ from shadowcarve.fitting.config import FitConfig, ModelConfig, Stage, DataConfig
 from shadowcarve.fitting.frames import load_frames
 from shadowcarve.fitting.trainer import Trainer
 root, res, steps, image = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
-sparse = sys.argv[5]
+sparse, supersample = sys.argv[5], int(sys.argv[6])
 t0 = time.perf_counter()
 ds = load_dataset(root)
 frames = load_frames(ds, image, 10)
 stage = Stage(res, 1.0, steps, 0.1)
 cfg = FitConfig(data=DataConfig(image_size=image), stages=(stage,),
-                model=ModelConfig(sparse=sparse))
+                model=ModelConfig(sparse=sparse, supersample=supersample))
 frames.targets(stage.sigma_px)  # what a stage computes first
 hull = carve(frames, ds.lights, ds.receivers, ds.bounds, 48, 20)
 setup = time.perf_counter() - t0
@@ -80,17 +82,33 @@ def dataset(views: int, image: int) -> Path:
     return folder
 
 
-def measure(axis: str, value: int, steps: int, sparse: str = "auto") -> dict:
+def scene_dataset(name: str) -> Path:
+    """A bundled scene's dataset as ``synth`` writes it (synthesised once)."""
+    folder = REPO / "data" / name
+    if not (folder / "transforms.json").is_file():
+        subprocess.run([sys.executable, "-m", "shadowcarve", "synth", f"scenes/{name}.xml"],
+                       check=True, cwd=REPO, capture_output=True)
+    return folder
+
+
+def measure(axis: str, value: int, steps: int, sparse: str = "auto", scene: str = "bunny",
+            supersample: int = 2) -> dict:
     point = {**BASE, axis: value}
-    root = dataset(point["views"], point["image"])
+    if scene == "bunny":
+        root = dataset(point["views"], point["image"])
+    elif axis == "grid":
+        root = scene_dataset(scene)
+    else:
+        raise SystemExit("--scene other than bunny: only the grid axis")
     start = time.perf_counter()
     done = subprocess.run([sys.executable, "-c", POINT, str(root), str(point["grid"]),
-                           str(steps), str(point["image"]), sparse], capture_output=True, text=True,
-                          cwd=REPO, check=False)
+                           str(steps), str(point["image"]), sparse, str(supersample)],
+                          capture_output=True, text=True, cwd=REPO, check=False)
     if done.returncode != 0:
         return {"axis": axis, **point, "error": done.stderr.strip().splitlines()[-1:]}
     out = json.loads(done.stdout.strip().splitlines()[-1])
-    return {"axis": axis, **point, "sparse": sparse, **out,
+    return {"axis": axis, **point, "scene": scene, "supersample": supersample,
+            "sparse": sparse, **out,
             "process_s": time.perf_counter() - start}
 
 
@@ -110,12 +128,17 @@ def main() -> int:
     parser.add_argument("--json", action="store_true", help="print one JSON line per point")
     parser.add_argument("--sparse", default="auto", choices=("auto", "always", "never"),
                         help="the fit's model.sparse (auto: sparse where it pays)")
+    parser.add_argument("--scene", default="bunny",
+                        help="a bundled scene (scenes/NAME.xml); other than the bunny, grid axis only")
+    parser.add_argument("--supersample", type=int, default=2,
+                        help="marched nodes per fit node along an axis (model.supersample)")
     parser.add_argument("--out", default=str(REPO / "docs" / "scaling.jsonl"))
     args = parser.parse_args()
     rows = []
     for axis in args.axis:
         for value in (args.values if args.values else AXES[axis]):
-            rows.append(measure(axis, value, args.steps, args.sparse))
+            rows.append(measure(axis, value, args.steps, args.sparse, args.scene,
+                                args.supersample))
             print(json.dumps(rows[-1]) if args.json else rows[-1], file=sys.stderr, flush=True)
     Path(args.out).write_text("".join(json.dumps(r) + "\n" for r in rows))
     print("| axis | grid | views | image px | set-up s | step s | peak MB |")

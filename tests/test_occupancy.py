@@ -209,7 +209,7 @@ def test_light_map_skips_empty_space_and_stops_where_opaque(name):
         sigma = mi.Float(np.asarray(dr.detach(grid.sigma())))
         dr.enable_grad(sigma)
         smap = model.shadow_map(0, grid).build(sigma, res, occupancy)
-        vis = [dr.exp(-t) for t in smap.tau]
+        vis = [dr.exp(-smap.dense_tau(k)) for k in range(len(smap.views))]
         weights = [mi.Float(np.random.default_rng(k).random(dr.width(v)).astype(np.float32))
                    for k, v in enumerate(vis)]
         dr.backward(sum(dr.sum(w * v) for w, v in zip(weights, vis)))

@@ -40,6 +40,7 @@ from .jit import (
 )
 from .march import BLOCK
 from .occupancy import occupied_samples, slot_of
+from .ragged import RaggedLayout, lookup
 from .rays import receiver_distance
 
 # Right and up vectors of the six cube faces, indexed by forward axis and sign.
@@ -189,10 +190,22 @@ OPAQUE_DEPTH = 30.0
 def occupied_range(rays: _ViewRays, view: LightView, res: int, occupancy):
     """Per light ray of ``view``, the slices ``[first, stop)`` that can meet occupied
     cells (:func:`shadowcarve.model.occupancy.occupied_samples`)."""
+    import mitsuba as mi
+
     r0, r1 = view.r_range
     step = (r1 - r0) / view.slices
-    return occupied_samples(rays.origin, rays.direction, opaque_float(r0 + 0.5 * step),
-                            opaque_float(step), opaque_uint(view.slices), res, occupancy)
+    r_first, dr_step = opaque_float(r0 + 0.5 * step), opaque_float(step)
+    first, stop = occupied_samples(rays.origin, rays.direction, r_first, dr_step,
+                                   opaque_uint(view.slices), res, occupancy)
+    # The coarse march clamps samples outside the box onto it, so a ray that starts or
+    # ends beside an occupied brick on the box's face would march its whole length
+    # there; only the samples inside the box (give or take one) hold density.
+    slices = mi.Float(opaque_uint(view.slices))
+    j_in = dr.clip(dr.floor((rays.t_in - r_first) / dr_step), 0.0, slices)
+    j_out = dr.clip(dr.ceil((rays.t_out - r_first) / dr_step) + 1.0, 0.0, slices)
+    first = dr.maximum(first, mi.UInt32(j_in))
+    stop = dr.maximum(dr.minimum(stop, mi.UInt32(j_out)), first)
+    return first, stop
 
 
 def stored_slices(view: LightView) -> int:
@@ -208,10 +221,12 @@ class LightMarch(dr.CustomOp):
     ``dL/dsigma_i = dr_i * sum_{j>i} dL/dtau_j``.
     """
 
-    def eval(self, sigma, rays: _ViewRays, view: LightView, res: int, occupancy=None):
+    def eval(self, sigma, rays: _ViewRays, view: LightView, res: int, occupancy=None,
+             layout: RaggedLayout | None = None):
         import mitsuba as mi
 
         self.rays, self.view, self.res, self.occupancy = rays, view, res, occupancy
+        self.layout = layout
         n_rays, stored = dr.width(rays.t_in), stored_slices(view)
         self.blocks = stored // BLOCK
         # Per view, so opaque (not literals): one kernel serves every light. Made once here,
@@ -223,6 +238,10 @@ class LightMarch(dr.CustomOp):
         blocks = opaque_uint(self.blocks)
         packed = pack([sigma], res, occupancy)
         lane = dr.arange(mi.UInt32, n_rays)
+        # Where block k of each ray is stored, in blocks: row-major on the dense map, after
+        # the ray's earlier stored blocks on a ragged one.
+        row = (lambda k: lane * blocks + k) if layout is None else \
+            (lambda k: layout.base + k - layout.k_first)
 
         def body(k, tau):
             values = []
@@ -233,32 +252,31 @@ class LightMarch(dr.CustomOp):
                 corners = dr.gather(mi.ArrayXf, packed, slot_of(cell, occupancy),
                                     shape=(8, n_rays))
                 tau = dr.fma(interpolate(corners, frac), dt, tau)
-            dr.scatter(out, mi.ArrayXf(values), lane * blocks + k)
+            dr.scatter(out, mi.ArrayXf(values), row(k))
             return k + 1, tau
 
         tau0 = dr.zeros(mi.Float, n_rays)
-        if occupancy is None:  # every block of every ray
+        if layout is None:  # every block of every ray
             out = dr.empty(mi.Float, n_rays * stored)
             dr.while_loop((mi.UInt32(0), tau0), lambda k, tau: k < blocks, body,
                           label="shadowcarve.lightmap.primal")
             dr.eval(out)
             return out
-        # Only the blocks between where the ray meets occupied space and where it leaves
-        # it, or where it is opaque: before them tau is 0, after them its last value.
-        first, stop = occupied_range(rays, view, res, occupancy)
-        self.k_first = first // BLOCK
-        out = dr.zeros(mi.Float, n_rays * stored)
-        k_stop = dr.minimum((stop + BLOCK - 1) // BLOCK, blocks)
+        # Only the stored blocks, between where the ray meets occupied space and where it
+        # leaves it, and of those only up to where it is opaque: the rest hold its last value.
+        out = dr.empty(mi.Float, layout.size)
         self.k_end, tau = dr.while_loop(
-            (mi.UInt32(self.k_first), tau0), lambda k, tau: (k < k_stop) & (tau < OPAQUE_DEPTH),
+            (mi.UInt32(layout.k_first), tau0),
+            lambda k, tau: (k < layout.k_stop) & (tau < OPAQUE_DEPTH),
             body, label="shadowcarve.lightmap.primal_sparse")
 
-        def rest(k, tau):  # the blocks after the march hold its last value
-            dr.scatter(out, mi.ArrayXf([tau] * BLOCK), lane * blocks + k)
+        def rest(k, tau):
+            dr.scatter(out, mi.ArrayXf([tau] * BLOCK), row(k))
             return k + 1, tau
 
-        dr.while_loop((mi.UInt32(self.k_end), tau), lambda k, tau: k < blocks, rest,
+        dr.while_loop((mi.UInt32(self.k_end), tau), lambda k, tau: k < layout.k_stop, rest,
                       label="shadowcarve.lightmap.rest")
+        dr.scatter(out, tau, layout.last_index(lane))
         dr.eval(out, self.k_end)
         return out
 
@@ -274,18 +292,21 @@ class LightMarch(dr.CustomOp):
         import mitsuba as mi
 
         grad_out = self.grad_out()
-        rays, res = self.rays, self.res
+        rays, res, layout = self.rays, self.res, self.layout
         n_rays = dr.width(rays.t_in)
         lane = dr.arange(mi.UInt32, n_rays)
-        stored = self.blocks * BLOCK
-        total = dr.block_sum(grad_out, stored)
         blocks = opaque_uint(self.blocks)
         occupancy = self.occupancy
         slots = cells_per_axis(res) ** 3 if occupancy is None else occupancy.slots
         grad = dr.zeros(mi.Float, slots * 8)
+        row = (lambda k: lane * blocks + k) if layout is None else \
+            (lambda k: layout.base + k - layout.k_first)
+
+        def gathered(k):
+            return dr.gather(mi.ArrayXf, grad_out, row(k), shape=(BLOCK, n_rays))
 
         def body(k, prefix):
-            g = dr.gather(mi.ArrayXf, grad_out, lane * blocks + k, shape=(BLOCK, n_rays))
+            g = gathered(k)
             for u in range(BLOCK):
                 prefix = prefix + g[u]
                 r, dt = self._sample(k * BLOCK + u)
@@ -296,19 +317,20 @@ class LightMarch(dr.CustomOp):
                                   slot_of(cell, occupancy), mode=dr.ReduceMode.Expand)
             return k + 1, prefix
 
-        if occupancy is None:
+        if layout is None:
+            total = dr.block_sum(grad_out, self.blocks * BLOCK)
             dr.while_loop((mi.UInt32(0), dr.zeros(mi.Float, n_rays)), lambda k, p: k < blocks,
                           body, label="shadowcarve.lightmap.adjoint")
-        else:  # the primal's blocks; the entries before them sum into the prefix
-            def skipped(k, prefix):
-                g = dr.gather(mi.ArrayXf, grad_out, lane * blocks + k, shape=(BLOCK, n_rays))
-                return k + 1, prefix + sum(g[u] for u in range(BLOCK))
+        else:  # entries before the stored blocks are constant 0: they add no gradient
+            def summed(k, s):
+                g = gathered(k)
+                return k + 1, s + sum(g[u] for u in range(BLOCK))
 
-            k_first, k_end = self.k_first, self.k_end
-            _, prefix = dr.while_loop((mi.UInt32(0), dr.zeros(mi.Float, n_rays)),
-                                      lambda k, p: k < k_first, skipped,
-                                      label="shadowcarve.lightmap.skipped")
-            dr.while_loop((mi.UInt32(self.k_first), prefix), lambda k, p: k < k_end, body,
+            _, total = dr.while_loop(
+                (mi.UInt32(layout.k_first), dr.gather(mi.Float, grad_out, layout.last_index(lane))),
+                lambda k, s: k < layout.k_stop, summed, label="shadowcarve.lightmap.total")
+            dr.while_loop((mi.UInt32(layout.k_first), dr.zeros(mi.Float, n_rays)),
+                          lambda k, p: k < self.k_end, body,
                           label="shadowcarve.lightmap.adjoint_sparse")
         self.set_grad_in("sigma", unpack_gradient(grad, res, 1, occupancy)[0])
 
@@ -335,22 +357,43 @@ class DeepShadowMap:
         self.light, self.bounds = light, bounds
         self.views = light_views(light, bounds, res, step)
         self.rays = [view_rays(v, bounds, receivers) for v in self.views]
-        self.textures: list = []
         self.tau: list = []
+        """Per view, the marched optical depths: the dense map (``res * res`` rays by
+        :func:`stored_slices` slices, ray-major) or, on the sparse path, a ragged one
+        (:mod:`shadowcarve.model.ragged`; :meth:`dense_tau` expands either)."""
+        self.layouts: list = []
+        """Per view, the ragged map's :class:`RaggedLayout`, or None for a dense map."""
+        self._readers: list = []
 
     def build(self, sigma, grid_res: int, occupancy=None) -> "DeepShadowMap":
-        """March every view through ``sigma`` (differentiable) and make the textures;
-        with an ``occupancy``, through its occupied cells only."""
+        """March every view through ``sigma`` (differentiable) and make its lookups; with
+        an ``occupancy``, through its occupied cells only, storing a ragged map."""
         import mitsuba as mi
 
-        self.tau, self.textures = [], []
+        self.tau, self.layouts, self._readers = [], [], []
         for view, rays in zip(self.views, self.rays):
-            tau = dr.custom(LightMarch, sigma, rays, view, grid_res, occupancy)
-            tensor = mi.TensorXf(tau, shape=(view.res, view.res, stored_slices(view), 1))
+            stored = stored_slices(view)
+            layout = None if occupancy is None else RaggedLayout.from_ranges(
+                *occupied_range(rays, view, grid_res, occupancy), stored, BLOCK)
+            tau = dr.custom(LightMarch, sigma, rays, view, grid_res, occupancy, layout)
+            if layout is None:
+                tensor = mi.TensorXf(tau, shape=(view.res, view.res, stored, 1))
+                texture = mi.Texture3f(tensor, filter_mode=dr.FilterMode.Linear,
+                                       wrap_mode=dr.WrapMode.Clamp)
+                self._readers.append(lambda c, t=texture: t.eval(c)[0])
+            else:
+                self._readers.append(lambda c, lay=layout, t=tau, n=view.res, s=stored:
+                                     lookup(lay, t, c, n, s))
             self.tau.append(tau)
-            self.textures.append(mi.Texture3f(tensor, filter_mode=dr.FilterMode.Linear,
-                                              wrap_mode=dr.WrapMode.Clamp))
+            self.layouts.append(layout)
         return self
+
+    def dense_tau(self, k: int):
+        """View ``k``'s map as dense storage, whichever way it is stored; differentiable."""
+        layout = self.layouts[k]
+        if layout is None:
+            return self.tau[k]
+        return layout.dense(self.tau[k], stored_slices(self.views[k]))
 
     def coordinates(self, view: LightView, x, bias=0.0):
         """Texture coordinates of world points in ``view``, whether the view owns them,
@@ -396,9 +439,9 @@ class DeepShadowMap:
         import mitsuba as mi
 
         tau = dr.zeros(mi.Float, dr.width(x))
-        for view, tex in zip(self.views, self.textures):
+        for view, read in zip(self.views, self._readers):
             coords, own, _ = self.coordinates(view, x, bias)
-            tau += dr.select(own, tex.eval(coords)[0], 0.0)
+            tau += dr.select(own, read(coords), 0.0)
         return tau
 
     def visibility(self, x, bias=0.0):

@@ -239,8 +239,8 @@ class ShadowModel:
         beta = self.config.beta * self.diagonal
         eps = self.config.epsilon * self.diagonal
         shadow = dr.zeros(mi.Float, dr.width(x))
-        for view, rays, tau in zip(smap.views, smap.rays, smap.tau):
-            dist_map = self._expected_distance(view, rays, tau)
+        for k, (view, rays) in enumerate(zip(smap.views, smap.rays)):
+            dist_map = self._expected_distance(view, rays, smap.dense_tau(k))
             coords, own, dist = smap.coordinates(view, x)
             d_light = dist_map.eval(mi.Point2f(coords.y, coords.z))[0]
             soft = dr.clip((dist - d_light - eps) / beta, 0.0, 1.0)
