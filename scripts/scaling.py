@@ -10,12 +10,12 @@
 Each point runs in its own process (its peak memory is its own): it loads a bunny
 dataset (``--scene``: another bundled scene at its own views and size), carves the
 hull (48^3), and runs one fit stage at the point's grid resolution for a few steps,
-the grid marched ``--supersample`` times finer (2, one light's default); it reports the set-up time (reading the masks, the
-signed-distance targets, carving), the median time of a step after the first
-(which compiles the kernels), and the peak resident memory. Views and image
-sizes other than the bundled 100 x 128 px are synthesised into
-``runs/scaling/data`` first. A line ``time ~ size^k`` is fitted in log-log to
-each axis; the results go to ``docs/scaling.jsonl`` and a table on stdout.
+the grid marched ``--supersample`` times finer (2, one light's default). It reports
+the set-up time (reading the masks, the signed-distance targets, carving), the median
+time of a step after the first (which compiles the kernels), and the peak resident
+memory. Views and image sizes other than the bundled 100 x 128 px are synthesised into
+``runs/scaling/data`` first. A line ``time ~ size^k`` is fitted in log-log to each
+axis; the results go to ``docs/scaling.jsonl`` and a table on stdout.
 """
 
 from __future__ import annotations
@@ -129,7 +129,8 @@ def main() -> int:
     parser.add_argument("--sparse", default="auto", choices=("auto", "always", "never"),
                         help="the fit's model.sparse (auto: sparse where it pays)")
     parser.add_argument("--scene", default="bunny",
-                        help="a bundled scene (scenes/NAME.xml); other than the bunny, grid axis only")
+                        help="a bundled scene (scenes/NAME.xml); other than the bunny, "
+                             "grid axis only")
     parser.add_argument("--supersample", type=int, default=2,
                         help="marched nodes per fit node along an axis (model.supersample)")
     parser.add_argument("--out", default=str(REPO / "docs" / "scaling.jsonl"))

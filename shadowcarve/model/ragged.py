@@ -51,8 +51,6 @@ class RaggedLayout:
     def from_ranges(cls, first, stop, stored: int, block: int) -> "RaggedLayout":
         """The layout that keeps slices ``[first, stop)`` of each ray (mi.UInt32 each),
         widened to whole blocks, of a map storing ``stored`` slices per ray."""
-        import mitsuba as mi
-
         k_first = first // block
         k_stop = dr.maximum(dr.minimum((stop + block - 1) // block, stored // block), k_first)
         count = k_stop - k_first
