@@ -12,7 +12,7 @@ from shadowcarve.model import reference
 from shadowcarve.model.cells import FIRST_SLOT, SOLID_SLOT, pack, unpack_gradient
 from shadowcarve.model.grid import DensityGrid
 from shadowcarve.model.march import march
-from shadowcarve.model.occupancy import Occupancy
+from shadowcarve.model.occupancy import BRICK, Occupancy
 from shadowcarve.model.shadow import ShadowConfig, ShadowModel
 
 from .gradcheck import check_gradient
@@ -284,8 +284,9 @@ def test_the_occupancy_follows_the_density():
     assert np.all(marched_nonempty(np.full((4,) * 3, -30.0), -3.0, None, 1))  # nothing yet
 
 
-def solid_scene(res: int, seed: int):
-    """An opaque block (the fit's opaque start, perturbed) in frozen-empty space."""
+def solid_scene(res: int, seed: int, per_voxel: float | None = None):
+    """An opaque block (carving's opaque density, or ``per_voxel`` optical depth per
+    voxel, perturbed) in frozen-empty space."""
     from shadowcarve.fitting.carve import OPAQUE_PER_VOXEL
     from shadowcarve.fitting.trainer import EMPTY_RAW
 
@@ -293,7 +294,8 @@ def solid_scene(res: int, seed: int):
     grid = DensityGrid(BOUNDS, res)
     block = np.zeros((res,) * 3, bool)
     block[2:res - 3, 3:res - 2, 2:res - 2] = True
-    sigma = OPAQUE_PER_VOXEL / grid.voxel_size * rng.uniform(0.5, 1.5, (res,) * 3)
+    per_voxel = OPAQUE_PER_VOXEL if per_voxel is None else per_voxel
+    sigma = per_voxel / grid.voxel_size * rng.uniform(0.5, 1.5, (res,) * 3)
     raw = np.where(block, grid.activation.raw_for(sigma), EMPTY_RAW).astype(np.float32)
     return DensityGrid(BOUNDS, res, raw, grid.activation), block
 
@@ -328,6 +330,71 @@ def test_a_solid_inside_gives_the_dense_prediction_and_surface_gradients(name):
     # The nodes left out are those no ray reaches: their dense gradient is nothing.
     left_out = np.setdiff1d(np.asarray(every.nodes), kept)
     assert len(left_out) > 0 and np.abs(g0[left_out]).max() < 1e-5 * scale
+
+
+@pytest.mark.parametrize("name", ["point", "directional"])
+def test_light_rays_store_nothing_past_where_the_solid_makes_them_opaque(name):
+    """Deep inside a thick solid (bricks whose neighbours are all solid) a light ray's
+    stored slices end a few samples in: the map holds fewer, with the same visibility and
+    gradients as the map that stores the rays' whole occupied range."""
+    import mitsuba as mi
+    from scipy import ndimage
+
+    from shadowcarve.fitting.trainer import SOLID_CELL_DEPTH, marched_solid
+    from shadowcarve.model.lightmap import (
+        BLOCK,
+        OPAQUE_DEPTH,
+        LightMarch,
+        occupied_range,
+        stored_slices,
+    )
+    from shadowcarve.model.ragged import RaggedLayout
+
+    res = 64
+    grid, block = solid_scene(res, 4, per_voxel=-np.log(0.1))  # the fit's start, 0.9 a voxel
+    nonempty = ndimage.binary_dilation(block, iterations=1)
+    solid = marched_solid(grid.sigma_numpy(), grid.voxel_size, 1) & nonempty
+    occ = Occupancy.from_nodes(nonempty, solid, SOLID_CELL_DEPTH / grid.voxel_size)
+    # Deep bricks, by their definition: every cell of it and of the 26 bricks around it
+    # solid (none on the grid's border).
+    cells, n = res - 1, occ.brick_res
+    inside = np.zeros((n * BRICK,) * 3, bool)
+    inside[:cells, :cells, :cells] = (np.asarray(occ.slot) == SOLID_SLOT).reshape((cells,) * 3)
+    deep = np.zeros((n,) * 3, bool)
+    for b in np.ndindex(*deep.shape):
+        lo = [max(i - 1, 0) * BRICK for i in b]
+        hi = [(i + 2) * BRICK for i in b]
+        deep[b] = min(b) > 0 and max(b) < n - 1 and \
+            inside[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]].all()
+    assert deep.any()
+    np.testing.assert_array_equal(np.asarray(occ.bricks).reshape(deep.shape) == 2.0, deep)
+    smap = ShadowModel([LIGHTS[name]], [FLOOR], BOUNDS).shadow_map(0, grid)
+    results = {}
+    for voxel in (0.0, grid.voxel_size):  # 0: no stop in the solid
+        sigma = mi.Float(np.asarray(dr.detach(grid.sigma())))
+        dr.enable_grad(sigma)
+        vis, size = [], 0
+        for k, (view, rays) in enumerate(zip(smap.views, smap.rays)):
+            stored = stored_slices(view)
+            layout = RaggedLayout.from_ranges(*occupied_range(rays, view, res, occ, voxel),
+                                              stored, BLOCK)
+            tau = dr.custom(LightMarch, sigma, rays, view, res, occ, layout)
+            vis.append(dr.exp(-layout.dense(tau, stored)))
+            size += layout.size
+        weights = [mi.Float(np.random.default_rng(k).random(dr.width(v)).astype(np.float32))
+                   for k, v in enumerate(vis)]
+        dr.backward(sum(dr.sum(w * v) for w, v in zip(weights, vis)))
+        results[voxel] = (size, [np.asarray(dr.detach(v)) for v in vis],
+                          np.asarray(dr.grad(sigma)))
+    (size0, vis0, grad0), (size1, vis1, grad1) = results[0.0], results[grid.voxel_size]
+    assert size1 < 0.95 * size0
+    for whole, stopped in zip(vis0, vis1):  # optical depths up to where rays stop
+        np.testing.assert_allclose(np.minimum(-np.log(np.maximum(stopped, 1e-38)), OPAQUE_DEPTH),
+                                   np.minimum(-np.log(np.maximum(whole, 1e-38)), OPAQUE_DEPTH),
+                                   atol=1e-4)
+    scale = np.abs(grad0).max()
+    assert scale > 0
+    np.testing.assert_allclose(grad1, grad0, rtol=1e-4, atol=1e-6 * scale)
 
 
 def brute_force_distance(tau: np.ndarray, cap: float) -> np.ndarray:

@@ -39,7 +39,7 @@ from .jit import (
     vector_array,
 )
 from .march import BLOCK
-from .occupancy import occupied_samples, slot_of
+from .occupancy import BRICK, occupied_samples, slot_of
 from .ragged import RaggedLayout, lookup
 from .rays import receiver_distance
 
@@ -187,16 +187,22 @@ def view_rays(view: LightView, bounds: Bounds, receivers=()) -> _ViewRays:
 OPAQUE_DEPTH = 30.0
 
 
-def occupied_range(rays: _ViewRays, view: LightView, res: int, occupancy):
+def occupied_range(rays: _ViewRays, view: LightView, res: int, occupancy, voxel: float = 0.0):
     """Per light ray of ``view``, the slices ``[first, stop)`` that can meet occupied
-    cells (:func:`shadowcarve.model.occupancy.occupied_samples`)."""
+    cells (:func:`shadowcarve.model.occupancy.occupied_samples`), and none past where it
+    is opaque in the solid when ``voxel`` (the grid's smallest node spacing) is given."""
     import mitsuba as mi
 
     r0, r1 = view.r_range
     step = (r1 - r0) / view.slices
     r_first, dr_step = opaque_float(r0 + 0.5 * step), opaque_float(step)
+    # A ray that reaches a brick deep inside the solid has crossed a brick of solid cells
+    # to get there, BRICK voxels at least: where that makes it opaque, it needs no slice
+    # past the first coarse sample in such a brick (what lies beyond is lit by less than
+    # exp(-OPAQUE_DEPTH)).
+    deep_is_dark = occupancy.solid_sigma * BRICK * voxel >= OPAQUE_DEPTH > 0
     first, stop = occupied_samples(rays.origin, rays.direction, r_first, dr_step,
-                                   opaque_uint(view.slices), res, occupancy)
+                                   opaque_uint(view.slices), res, occupancy, deep_is_dark)
     # The coarse march clamps samples outside the box onto it, so a ray that starts or
     # ends beside an occupied brick on the box's face would march its whole length
     # there; only the samples inside the box (give or take one) hold density.
@@ -371,10 +377,11 @@ class DeepShadowMap:
         import mitsuba as mi
 
         self.tau, self.layouts, self._readers = [], [], []
+        voxel = float(np.min(np.asarray(self.bounds.hi) - np.asarray(self.bounds.lo))) / grid_res
         for view, rays in zip(self.views, self.rays):
             stored = stored_slices(view)
             layout = None if occupancy is None else RaggedLayout.from_ranges(
-                *occupied_range(rays, view, grid_res, occupancy), stored, BLOCK)
+                *occupied_range(rays, view, grid_res, occupancy, voxel), stored, BLOCK)
             tau = dr.custom(LightMarch, sigma, rays, view, grid_res, occupancy, layout)
             if layout is None:
                 tensor = mi.TensorXf(tau, shape=(view.res, view.res, stored, 1))

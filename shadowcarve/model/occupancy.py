@@ -58,7 +58,8 @@ class Occupancy:
     """Extinction a packed copy holds at the solid cell's corners (0 without solid cells)."""
     bricks: object
     """mi.Float, size ``brick_res**3`` ([z, y, x]): 1 for a brick of :data:`BRICK`³ cells
-    that holds or touches an occupied cell (grown by one brick), else 0."""
+    that holds or touches an occupied cell (grown by one brick), 2 for one deep inside the
+    solid (it and the 26 bricks around it all solid cells), else 0."""
     brick_res: int
     """Bricks per axis."""
 
@@ -120,12 +121,15 @@ class Occupancy:
         # Rays march through solid cells too: that is where they end.
         padded[:cells, :cells, :cells] = occupied | inside
         bricks = padded.reshape(n_bricks, BRICK, n_bricks, BRICK, n_bricks, BRICK).any((1, 3, 5))
-        bricks = ndimage.binary_dilation(bricks, np.ones((3, 3, 3), bool))
+        bricks = ndimage.binary_dilation(bricks, np.ones((3, 3, 3), bool)).astype(np.float32)
+        padded[:cells, :cells, :cells] = inside
+        whole = padded.reshape(n_bricks, BRICK, n_bricks, BRICK, n_bricks, BRICK).all((1, 3, 5))
+        bricks[ndimage.binary_erosion(whole, np.ones((3, 3, 3), bool), border_value=0)] = 2.0
         n_solid = int(np.count_nonzero(inside))
         return cls(res=res, slot=uint_array(slot), cells=uint_array(flat),
                    nodes=uint_array(nodes), corners=uint_array(corners), n_cells=int(flat.size),
                    n_solid=n_solid, solid_sigma=float(solid_sigma) if n_solid else 0.0,
-                   bricks=float_array(bricks.astype(np.float32)), brick_res=n_bricks)
+                   bricks=float_array(bricks), brick_res=n_bricks)
 
     def lookup(self, cell):
         """Packed slots of dense cell indices (mi.UInt32 -> mi.UInt32)."""
@@ -139,7 +143,8 @@ def slot_of(cell, occupancy: Occupancy | None):
     return cell if occupancy is None else occupancy.lookup(cell)
 
 
-def occupied_samples(origin, direction, t_first, step, count, res: int, occupancy: Occupancy):
+def occupied_samples(origin, direction, t_first, step, count, res: int, occupancy: Occupancy,
+                     end_deep_inside: bool = False):
     """Per ray, the samples ``[first, stop)`` that can meet occupied cells.
 
     Sample ``j`` of a ray lies at ``t_first + j * step`` (give or take a jitter of less than
@@ -158,6 +163,9 @@ def occupied_samples(origin, direction, t_first, step, count, res: int, occupanc
         Samples per ray, per ray or shared.
     res : int
         Nodes per axis of the occupancy's grid.
+    end_deep_inside : bool
+        Also stop at the first coarse sample in a brick deep inside the solid (a caller
+        whose rays are opaque once they have crossed a brick of solid cells).
 
     Returns
     -------
@@ -174,21 +182,26 @@ def occupied_samples(origin, direction, t_first, step, count, res: int, occupanc
     none = dr.full(mi.UInt32, 0xFFFFFFFF, n)
     side = dr.opaque(mi.UInt32, occupancy.brick_res)
 
-    def body(j, first, last):
+    def body(j, first, last, deep):
         # Outside the box a sample is clamped onto it, which only brings it nearer to
         # every point of the box: the half-brick bound still holds.
         x = dr.fma(d, dr.fma(mi.Float(j), step, t_first), origin)
         g = dr.clip(x * res - 0.5, 0.0, float(res - 1))
         b = mi.Vector3u(dr.minimum(dr.floor(g), float(cells - 1))) // BRICK
-        flag = dr.gather(mi.Float, occupancy.bricks, (b.z * side + b.y) * side + b.x) > 0
+        value = dr.gather(mi.Float, occupancy.bricks, (b.z * side + b.y) * side + b.x)
+        flag = value > 0
         first = dr.select(flag & (first == none), j, first)
         last = dr.select(flag, j, last)
-        return j + stride, first, last
+        if end_deep_inside:
+            deep = dr.select((value > 1.5) & (deep == none), j, deep)
+        return j + stride, first, last, deep
 
-    _, first, last = dr.while_loop((mi.UInt32(0), none, mi.UInt32(0)),
-                                   lambda j, f, l: j < count, body,
-                                   label="shadowcarve.occupancy.samples")
+    _, first, last, deep = dr.while_loop((mi.UInt32(0), none, mi.UInt32(0), none),
+                                         lambda j, f, l, s: j < count, body,
+                                         label="shadowcarve.occupancy.samples")
     met = first != none
     start = dr.select(met & (first > stride), first - stride, 0)
     stop = dr.select(met, dr.minimum(last + stride + 1, count), 0)
+    if end_deep_inside:
+        stop = dr.select(deep != none, dr.minimum(stop, deep + 1), stop)
     return start, stop
