@@ -197,7 +197,7 @@ def occupied_samples(origin, direction, t_first, step, count, res: int, occupanc
         return j + stride, first, last, deep
 
     _, first, last, deep = dr.while_loop((mi.UInt32(0), none, mi.UInt32(0), none),
-                                         lambda j, f, l, s: j < count, body,
+                                         lambda j, *rest: j < count, body,
                                          label="shadowcarve.occupancy.samples")
     met = first != none
     start = dr.select(met & (first > stride), first - stride, 0)
