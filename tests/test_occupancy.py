@@ -252,12 +252,18 @@ def test_a_sparse_fit_is_the_dense_fit(tmp_path):
         run_fit(data, tmp_path / mode, cfg, renders=False)
         lines = (tmp_path / mode / "metrics.jsonl").read_text().splitlines()
         steps = [r for r in map(json.loads, lines) if r["kind"] == "step"]
+        heldout = json.loads((tmp_path / mode / "metrics.json").read_text())["fit"]
         runs[mode] = (np.array([r["loss"] for r in steps]), [r["occupied"] for r in steps],
-                      np.load(tmp_path / mode / "density.npz")["sigma"])
-    (loss0, occupied0, sigma0), (loss1, occupied1, sigma1) = runs["never"], runs["always"]
+                      np.load(tmp_path / mode / "density.npz")["sigma"], heldout)
+    (loss0, occupied0, sigma0, heldout0) = runs["never"]
+    (loss1, occupied1, sigma1, heldout1) = runs["always"]
     assert set(occupied0) == {1.0} and max(occupied1) < 0.95
     np.testing.assert_allclose(loss1, loss0, rtol=1e-3)
     np.testing.assert_allclose(sigma1, sigma0, rtol=1e-2, atol=1e-3 * sigma0.max())
+    # The held-out masks are predicted on the fit's path too.
+    assert heldout0["mask_iou"] > 0.5
+    np.testing.assert_allclose(heldout1["mask_iou"], heldout0["mask_iou"], atol=2e-3)
+    np.testing.assert_allclose(heldout1["pixel_error"], heldout0["pixel_error"], atol=1e-3)
 
 
 def test_the_occupancy_follows_the_density():

@@ -19,6 +19,7 @@ from .frames import FrameSet
 from .mesh import density_level, extract
 from .mesh_masks import mask_iou
 from .metrics import GroundTruth, geometry, mask_metrics
+from .trainer import sparse_occupancy
 
 #: Most camera rays predicted in one call (four 256 x 256 frames): frames lit by the
 #: same light share one call, so its light map and node visibility are made once.
@@ -44,11 +45,13 @@ def _batches(ds: Dataset, indices: list[int]):
 
 
 def predict_frames(model: ShadowModel, grid: DensityGrid, ds: Dataset,
-                   indices: list[int]) -> list[np.ndarray]:
+                   indices: list[int], occupancy=None) -> list[np.ndarray]:
     """Predicted shadow probability of dataset frames, each (h, w) at its own resolution.
 
     Frames lit by the same light are predicted together (every ray is independent
-    given the light, so the values are those of predicting each frame alone).
+    given the light, so the values are those of predicting each frame alone). With an
+    ``occupancy`` the prediction takes the sparse path (the same values, to within
+    what the solid cell leaves out).
     """
 
     out: dict[int, np.ndarray] = {}
@@ -57,7 +60,8 @@ def predict_frames(model: ShadowModel, grid: DensityGrid, ds: Dataset,
         for light, batch in _batches(ds, indices):
             rays = [pixel_rays(ds.frames[i].intrinsics, ds.frames[i].c2w) for i in batch]
             o, d = (np.concatenate(a).astype(np.float32) for a in zip(*rays))
-            pred = model.predict(grid, sigma, light, point_array(o), vector_array(d), 0.5)
+            pred = model.predict(grid, sigma, light, point_array(o), vector_array(d), 0.5,
+                                 occupancy)
             flat, start = np.asarray(pred.shadow), 0
             for i in batch:
                 intr = ds.frames[i].intrinsics
@@ -72,11 +76,11 @@ def predict_frame(model: ShadowModel, grid: DensityGrid, ds: Dataset, i: int) ->
 
 
 def heldout_metrics(model: ShadowModel, grid: DensityGrid, ds: Dataset,
-                    frames: list[int]) -> dict:
+                    frames: list[int], occupancy=None) -> dict:
     """Mask IoU and pixel error over the held-out frames, at full resolution."""
     if not frames:
         return {}
-    preds = np.stack(predict_frames(model, grid, ds, frames))
+    preds = np.stack(predict_frames(model, grid, ds, frames, occupancy))
     targets = np.stack([ds.mask(i) for i in frames])
     return mask_metrics(preds, targets)
 
@@ -211,7 +215,8 @@ class Evaluator:
         """Held-out mask metrics of the density and, for ``mesh`` (unless None), of the
         mesh's exact shadow masks and the geometry metrics."""
         view = self.view(grid) if fitted else grid
-        out = Metrics(**heldout_metrics(self.model(fitted), view, self.dataset, self.heldout))
+        out = Metrics(**heldout_metrics(self.model(fitted), view, self.dataset, self.heldout,
+                                        self.occupancy(grid) if fitted else None))
         if mesh is not None and self.heldout:
             out.mesh_mask_iou = mask_iou([mesh], self.frames, self.heldout,
                                          self.dataset.lights, self.dataset.receivers)[0]
@@ -223,6 +228,11 @@ class Evaluator:
     def __call__(self, grid: DensityGrid, full: bool = True) -> dict:
         """Anytime evaluation during a fit; ``full`` adds the mesh and its geometry."""
         return self.numbers(grid, self.mesh(grid) if full else None).to_json()
+
+    def occupancy(self, grid: DensityGrid):
+        """The sparse path's occupancy for predicting a fitted grid where the fit's
+        ``model.sparse`` rule marches it sparsely (large grids), else None."""
+        return sparse_occupancy(grid, self.cfg.model.sparse, self.cfg.model.supersample)[0]
 
     def level(self, grid: DensityGrid) -> float:
         """The mesh's extinction level for a grid of this voxel size."""

@@ -26,6 +26,7 @@ from ..model.grid import DensityGrid
 from ..model.jit import float_array, point_array, vector_array
 from ..model.shadow import ShadowModel
 from .frames import FrameSet
+from .trainer import sparse_occupancy
 
 #: Raw value written where a part is removed (density ~1e-13 per voxel).
 EMPTY_RAW = -30.0
@@ -67,10 +68,13 @@ def solid_parts(sigma: np.ndarray, level: float) -> tuple[np.ndarray, int]:
 
 class TrainingError:
     """Squared mask error of a grid over the pixels of up to :data:`FRAMES_PER_LIGHT`
-    training frames per light (working resolution); ``frames`` is how many."""
+    training frames per light (working resolution); ``frames`` is how many. ``sparse`` is
+    the fit's ``model.sparse``: a large grid is predicted on the sparse path, as it was
+    fitted."""
 
-    def __init__(self, model: ShadowModel, frames: FrameSet, supersample: int):
-        self.model, self.supersample = model, supersample
+    def __init__(self, model: ShadowModel, frames: FrameSet, supersample: int,
+                 sparse: str = "never"):
+        self.model, self.supersample, self.sparse = model, supersample, sparse
         origins, directions = frames.rays()
         self.batches, self.frames = [], 0
         for light in np.unique(frames.frame_light[frames.train]):
@@ -91,24 +95,29 @@ class TrainingError:
         hence the hull; or it reaches floor in the object's shadow, hence in the hull's,
         unless the hull blocks it first), so a conservative hull's recall is near 1."""
         hit = total = 0.0
-        view = grid.marched(self.supersample)
+        view, occupancy = self._view(grid)
         with dr.suspend_grad():
             sigma = view.sigma()
             for light, o, d, target in self.batches:
-                pred = self.model.predict(view, sigma, light, o, d, 0.5)
+                pred = self.model.predict(view, sigma, light, o, d, 0.5, occupancy)
                 dark = target > 0.5
                 total += float(dr.count(dark)[0])
                 explained = (pred.shadow > 0.5) | (pred.opacity > 0.5)
                 hit += float(dr.count(dark & explained)[0])
         return hit / total if total else 1.0
 
+    def _view(self, grid: DensityGrid):
+        """The marched grid and, where ``sparse`` marches it so, its occupancy."""
+        occupancy = sparse_occupancy(grid, self.sparse, self.supersample)[0]
+        return grid.marched(self.supersample), occupancy
+
     def __call__(self, grid: DensityGrid) -> float:
-        view = grid.marched(self.supersample)
+        view, occupancy = self._view(grid)
         total = 0.0
         with dr.suspend_grad():
             sigma = view.sigma()
             for light, o, d, target in self.batches:
-                pred = self.model.predict(view, sigma, light, o, d, 0.5)
+                pred = self.model.predict(view, sigma, light, o, d, 0.5, occupancy)
                 total += float(dr.sum(dr.square(pred.shadow - target))[0])
         return total
 

@@ -11,7 +11,7 @@ from ..files import write_atomic
 from ..scene.meshes import write_mesh_atomic
 from . import report
 from .config import save_toml
-from .evaluate import RunMetrics, predict_frame
+from .evaluate import RunMetrics, predict_frame, predict_frames
 from .evidence import undetermined
 from .methods import view_sources
 from .view_metrics import has_view_truth, view_metrics
@@ -75,7 +75,8 @@ def _figures(state, view, out: Path, history) -> list[str]:
     if depth is not None:
         fit_masks = list(depth.heldout_masks[:len(heldout)])
     else:
-        fit_masks = [predict_frame(ev.model(fitted), view, ds, i) for i in heldout]
+        occupancy = ev.occupancy(state.grid) if fitted else None
+        fit_masks = predict_frames(ev.model(fitted), view, ds, heldout, occupancy)
     rows = [(f"frame {i}", [ds.mask(i).astype(float), pred.astype(float),
                             predict_frame(ev.model(False), state.carve_grid, ds, i)])
             for i, pred in zip(heldout, fit_masks)]

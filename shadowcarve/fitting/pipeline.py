@@ -232,7 +232,8 @@ def _candidate(state: FitState) -> Candidate:
         heldout = dict(state.depth.heldout)
     else:
         ev = state.evaluator
-        heldout = heldout_metrics(ev.model(), ev.view(state.grid), state.dataset, ev.heldout)
+        heldout = heldout_metrics(ev.model(), ev.view(state.grid), state.dataset, ev.heldout,
+                                  ev.occupancy(state.grid))
     return Candidate(state.method, state.grid, state.mesh, state.trainer, state.depth,
                      dict(state.prune), list(state.times["stages_s"]), heldout)
 
@@ -317,7 +318,7 @@ def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConf
     and return a record of what was removed; with a ground truth the record also has the
     unpruned mesh's geometry numbers, so every run shows what pruning changed."""
     grid = trainer.grid
-    error = TrainingError(evaluator.model(), frames, cfg.model.supersample)
+    error = TrainingError(evaluator.model(), frames, cfg.model.supersample, cfg.model.sparse)
     min_pixels = cfg.evidence.min_pixels_per_frame * error.frames
     pruned, report = prune_unsupported(grid, evaluator.level(grid), error, min_pixels)
     record = report.to_json()

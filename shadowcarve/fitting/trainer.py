@@ -182,6 +182,45 @@ def marched_solid(sigma: np.ndarray, voxel: float, factor: int) -> np.ndarray:
     return _upsampled(deep, factor) >= 1.0 - 1e-6
 
 
+def negligible_raw(activation) -> float:
+    """The raw value of negligible density: one reference voxel's optical depth
+    ``NEGLIGIBLE_DEPTH`` (the total variation's floor, and empty space for the sparse path)."""
+    return float(activation.raw_for(np.array(NEGLIGIBLE_DEPTH / activation.h_ref)))
+
+
+def grid_occupancy(grid: DensityGrid, factor: int, allowed: np.ndarray | None = None):
+    """The occupancy of a grid marched ``factor`` times finer: the cells that can hold
+    density (:func:`marched_nonempty`), the solid inside mapped to the opaque cell
+    (:func:`marched_solid`); None for a grid of fewer than two marched nodes per axis.
+
+    Parameters
+    ----------
+    allowed : numpy.ndarray, shape (R, R, R), optional
+        The region the fit may fill (non-zero inside).
+    """
+    res = grid.res
+    raw = np.asarray(grid.raw).reshape((res,) * 3)
+    nonempty = marched_nonempty(raw, negligible_raw(grid.activation), allowed, factor)
+    if nonempty.shape[0] < 2:
+        return None
+    solid = marched_solid(grid.sigma_numpy(), grid.voxel_size, factor) & nonempty
+    return Occupancy.from_nodes(nonempty, solid, SOLID_CELL_DEPTH * factor / grid.voxel_size)
+
+
+def sparse_occupancy(grid: DensityGrid, mode: str, factor: int,
+                     allowed: np.ndarray | None = None):
+    """``(occupancy, share)``: the occupancy a step or a prediction marches with under
+    ``model.sparse = mode``, None where it marches every cell (:func:`sparse_pays`), and
+    the share of occupied cells (1.0 where none was built)."""
+    if mode == "never" or (mode == "auto" and grid.res * factor < SPARSE_MIN_RES):
+        return None, 1.0  # not worth building: every cell is marched
+    occupancy = grid_occupancy(grid, factor, allowed)
+    if occupancy is None:
+        return None, 1.0
+    return (occupancy if sparse_pays(mode, occupancy.res, occupancy.share) else None,
+            occupancy.share)
+
+
 class Trainer:
     """Fits a :class:`DensityGrid` to a :class:`FrameSet`.
 
@@ -238,25 +277,15 @@ class Trainer:
         dilated = ndimage.binary_dilation(self.hull, iterations=1)
         return (_resample(dilated, res) > 0.01).astype(np.float32)
 
-    def occupancy(self, allowed: np.ndarray | None, res: int) -> Occupancy | None:
+    def occupancy(self, allowed: np.ndarray | None) -> Occupancy | None:
         """The cells of the marched grid that can hold density (:func:`marched_nonempty`),
         or None where the step marches them all (``model.sparse``, :func:`sparse_pays`)."""
-        mode, marched = self.cfg.model.sparse, res * self.cfg.model.supersample
-        self.occupied_share = 1.0
-        if mode == "never" or self.grid is None or (mode == "auto" and marched < SPARSE_MIN_RES):
-            return None  # not worth building: the step marches every cell
-        raw = np.asarray(self.grid.raw).reshape((res,) * 3)
-        nonempty = marched_nonempty(raw, float(self.tv_floor(self.grid)[0]), allowed,
-                                    self.cfg.model.supersample)
-        if nonempty.shape[0] < 2:
+        if self.grid is None:
+            self.occupied_share = 1.0
             return None
-        factor = self.cfg.model.supersample
-        solid = marched_solid(self.grid.sigma_numpy(), self.grid.voxel_size, factor) & nonempty
-        occupancy = Occupancy.from_nodes(nonempty, solid,
-                                         SOLID_CELL_DEPTH * factor / self.grid.voxel_size)
-        self.occupied_share = occupancy.share
-        return occupancy if sparse_pays(self.cfg.model.sparse, occupancy.res,
-                                        occupancy.share) else None
+        occupancy, self.occupied_share = sparse_occupancy(
+            self.grid, self.cfg.model.sparse, self.cfg.model.supersample, allowed)
+        return occupancy
 
     def starts_from_hull(self) -> bool:
         """Whether the fit starts opaque inside the hull (``optim.start``)."""
@@ -308,9 +337,7 @@ class Trainer:
         import mitsuba as mi
 
         if self._tv_floor is None:
-            act = grid.activation
-            floor = float(act.raw_for(np.array(NEGLIGIBLE_DEPTH / act.h_ref)))
-            self._tv_floor = dr.opaque(mi.Float, floor)
+            self._tv_floor = dr.opaque(mi.Float, negligible_raw(grid.activation))
         return self._tv_floor
 
     def step(self, model: ShadowModel, targets, allowed, rng, light: int, lr: float,
@@ -381,13 +408,13 @@ class Trainer:
             self._targets = self.frames.targets_for(s.sigma_px for s in self.cfg.stages[k:])
         targets = float_array(self._targets[stage.sigma_px])
         allowed_nodes = self.allowed(stage.resolution)
-        occupancy = self.occupancy(allowed_nodes, stage.resolution)
+        occupancy = self.occupancy(allowed_nodes)
         allowed = None if allowed_nodes is None else float_array(allowed_nodes)
         if allowed is not None:  # space proved empty stays empty
             self.grid.raw = dr.select(allowed > 0, self.grid.raw, EMPTY_RAW)
         for i in range(stage.iterations):
             if i % OCCUPANCY_EVERY == 0 and i > 0:
-                occupancy = self.occupancy(allowed_nodes, stage.resolution)
+                occupancy = self.occupancy(allowed_nodes)
             lr = stage.lr * self.cfg.optim.lr_decay ** (i / max(stage.iterations, 1))
             light = self.train_lights[i % len(self.train_lights)]
             record = self.step(model, targets, allowed, rng, light, lr, occupancy)

@@ -228,7 +228,7 @@ class LightMarch(dr.CustomOp):
     """
 
     def eval(self, sigma, rays: _ViewRays, view: LightView, res: int, occupancy=None,
-             layout: RaggedLayout | None = None):
+             layout: RaggedLayout | None = None, packed=None):
         import mitsuba as mi
 
         self.rays, self.view, self.res, self.occupancy = rays, view, res, occupancy
@@ -242,7 +242,8 @@ class LightMarch(dr.CustomOp):
         self.step, self.r_first = opaque_float(step), opaque_float(r0 + 0.5 * step)
         self.slices = opaque_uint(view.slices)
         blocks = opaque_uint(self.blocks)
-        packed = pack([sigma], res, occupancy)
+        if packed is None:  # the views of one map share theirs (DeepShadowMap.build)
+            packed = pack([sigma], res, occupancy)
         lane = dr.arange(mi.UInt32, n_rays)
         # Where block k of each ray is stored, in blocks: row-major on the dense map, after
         # the ray's earlier stored blocks on a ragged one.
@@ -377,12 +378,13 @@ class DeepShadowMap:
         import mitsuba as mi
 
         self.tau, self.layouts, self._readers = [], [], []
+        packed = pack([dr.detach(sigma)], grid_res, occupancy) if len(self.views) > 1 else None
         voxel = float(np.min(np.asarray(self.bounds.hi) - np.asarray(self.bounds.lo))) / grid_res
         for view, rays in zip(self.views, self.rays):
             stored = stored_slices(view)
             layout = None if occupancy is None else RaggedLayout.from_ranges(
                 *occupied_range(rays, view, grid_res, occupancy, voxel), stored, BLOCK)
-            tau = dr.custom(LightMarch, sigma, rays, view, grid_res, occupancy, layout)
+            tau = dr.custom(LightMarch, sigma, rays, view, grid_res, occupancy, layout, packed)
             if layout is None:
                 tensor = mi.TensorXf(tau, shape=(view.res, view.res, stored, 1))
                 texture = mi.Texture3f(tensor, filter_mode=dr.FilterMode.Linear,
