@@ -200,6 +200,7 @@ class Evaluator:
                                ShadowConfig(test=cfg.shadow_test, samples_per_voxel=spv,
                                             shadow_bias_voxels=carve_bias))}
         self._last_mesh: tuple | None = None
+        self._last_occupancy: tuple | None = None
 
     def model(self, fitted: bool = True) -> ShadowModel:
         """The forward model for a fitted grid's marched view, or (``fitted=False``) for a
@@ -231,8 +232,12 @@ class Evaluator:
 
     def occupancy(self, grid: DensityGrid):
         """The sparse path's occupancy for predicting a fitted grid where the fit's
-        ``model.sparse`` rule marches it sparsely (large grids), else None."""
-        return sparse_occupancy(grid, self.cfg.model.sparse, self.cfg.model.supersample)[0]
+        ``model.sparse`` rule marches it sparsely (large grids), else None. The last one
+        is kept with the raw values it was made from, as the mesh is."""
+        if self._last_occupancy is None or self._last_occupancy[0] is not grid.raw:
+            self._last_occupancy = (grid.raw, sparse_occupancy(
+                grid, self.cfg.model.sparse, self.cfg.model.supersample)[0])
+        return self._last_occupancy[1]
 
     def level(self, grid: DensityGrid) -> float:
         """The mesh's extinction level for a grid of this voxel size."""

@@ -197,10 +197,10 @@ def occupied_range(rays: _ViewRays, view: LightView, res: int, occupancy, voxel:
     step = (r1 - r0) / view.slices
     r_first, dr_step = opaque_float(r0 + 0.5 * step), opaque_float(step)
     # A ray that reaches a brick deep inside the solid has crossed a brick of solid cells
-    # to get there, BRICK voxels at least: where that makes it opaque, it needs no slice
-    # past the first coarse sample in such a brick (what lies beyond is lit by less than
-    # exp(-OPAQUE_DEPTH)).
-    deep_is_dark = occupancy.solid_sigma * BRICK * voxel >= OPAQUE_DEPTH > 0
+    # to get there, BRICK voxels at least, and sampled all but one step of it: where that
+    # makes it opaque, it needs no slice past the first coarse sample in such a brick
+    # (what lies beyond is lit by less than exp(-OPAQUE_DEPTH)).
+    deep_is_dark = occupancy.solid_sigma * (BRICK * voxel - step) >= OPAQUE_DEPTH
     first, stop = occupied_samples(rays.origin, rays.direction, r_first, dr_step,
                                    opaque_uint(view.slices), res, occupancy, deep_is_dark)
     # The coarse march clamps samples outside the box onto it, so a ray that starts or
@@ -242,7 +242,7 @@ class LightMarch(dr.CustomOp):
         self.step, self.r_first = opaque_float(step), opaque_float(r0 + 0.5 * step)
         self.slices = opaque_uint(view.slices)
         blocks = opaque_uint(self.blocks)
-        if packed is None:  # the views of one map share theirs (DeepShadowMap.build)
+        if packed is None:  # DeepShadowMap.build packs once for all its views
             packed = pack([sigma], res, occupancy)
         lane = dr.arange(mi.UInt32, n_rays)
         # Where block k of each ray is stored, in blocks: row-major on the dense map, after
@@ -378,7 +378,7 @@ class DeepShadowMap:
         import mitsuba as mi
 
         self.tau, self.layouts, self._readers = [], [], []
-        packed = pack([dr.detach(sigma)], grid_res, occupancy) if len(self.views) > 1 else None
+        packed = pack([dr.detach(sigma)], grid_res, occupancy)  # shared by the views
         voxel = float(np.min(np.asarray(self.bounds.hi) - np.asarray(self.bounds.lo))) / grid_res
         for view, rays in zip(self.views, self.rays):
             stored = stored_slices(view)
