@@ -83,12 +83,13 @@ def _cell_coords(res: int, channels: int, occupancy=None):
     slots = cells**3 if occupancy is None else occupancy.slots
     idx = dr.arange(mi.UInt32, slots * 8 * channels)
     channel = idx % channels
-    if occupancy is not None:  # the corners' nodes are tabulated
-        entry = idx // channels
-        return dr.gather(mi.UInt32, occupancy.corners, entry), channel, entry >= 8 * FIRST_SLOT
     corner = (idx // channels) % 8
-    cell = idx // (8 * channels)
-    real = mi.Bool(True)
+    slot = idx // (8 * channels)
+    if occupancy is not None:  # slot s holds occupied cell cells[s - FIRST_SLOT]
+        real = slot >= FIRST_SLOT
+        cell = dr.gather(mi.UInt32, occupancy.cells, slot - FIRST_SLOT, real)
+    else:
+        cell, real = slot, mi.Bool(True)
     i, j, k = cell % cells, (cell // cells) % cells, cell // (cells * cells)
     dz, dy, dx = corner // 4, (corner // 2) % 2, corner % 2
     top = res - 1

@@ -47,9 +47,6 @@ class Occupancy:
     """mi.UInt32, size ``n_cells``: the occupied cells' indices, by slot."""
     nodes: object
     """mi.UInt32: every node that is a corner of an occupied cell, ascending."""
-    corners: object
-    """mi.UInt32, size ``slots * 8``: the node of each packed corner (slots 0 and 1:
-    node 0)."""
     n_cells: int
     """Number of occupied cells."""
     n_solid: int
@@ -107,10 +104,6 @@ class Occupancy:
         flat = np.flatnonzero(occupied)
         slot = np.where(inside.ravel(), SOLID_SLOT, EMPTY_SLOT).astype(np.uint32)
         slot[flat] = np.arange(FIRST_SLOT, flat.size + FIRST_SLOT, dtype=np.uint32)
-        k, j, i = (a.astype(np.uint32) for a in np.unravel_index(flat, (cells,) * 3))
-        corners = np.zeros((flat.size + FIRST_SLOT, 8), np.uint32)
-        for c, (dz, dy, dx) in enumerate(CORNERS):
-            corners[FIRST_SLOT:, c] = ((k + dz) * res + j + dy) * res + i + dx
         # A node is a corner of an occupied cell when one of the 8 cells around it is.
         touched = np.zeros((res,) * 3, bool)
         for dz, dy, dx in CORNERS:
@@ -127,7 +120,7 @@ class Occupancy:
         bricks[ndimage.binary_erosion(whole, np.ones((3, 3, 3), bool), border_value=0)] = 2.0
         n_solid = int(np.count_nonzero(inside))
         return cls(res=res, slot=uint_array(slot), cells=uint_array(flat),
-                   nodes=uint_array(nodes), corners=uint_array(corners), n_cells=int(flat.size),
+                   nodes=uint_array(nodes), n_cells=int(flat.size),
                    n_solid=n_solid, solid_sigma=float(solid_sigma) if n_solid else 0.0,
                    bricks=float_array(bricks), brick_res=n_bricks)
 
