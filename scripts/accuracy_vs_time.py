@@ -36,60 +36,75 @@ from shadowcarve.fitting.config import PRESETS, resolve, to_dict
 from shadowcarve.sweep import add_ray_argument, fit_in_process, run_jobs
 
 
-def schedule(preset: str) -> list[tuple]:
-    """A preset's stages as (resolution, sigma_px, iterations, lr) tuples."""
-    return [(st.resolution, st.sigma_px, st.iterations, st.lr) for st in PRESETS[preset].stages]
+def schedule(preset: str, compact: bool = False) -> list[dict]:
+    """A preset's ``stages`` (or ``compact_stages``) as ``[[stages]]`` tables."""
+    cfg = PRESETS[preset]
+    return [dict(s.__dict__) for s in (cfg.compact_stages if compact else cfg.stages)]
 
 
-DEFAULT = schedule("default")
-QUICK = schedule("quick")
+def both(change) -> dict:
+    """Overrides that apply ``change`` (a schedule to a schedule) to the default's
+    ``stages`` and to its ``compact_stages`` alike, so a knob's row changes the same
+    thing whichever schedule the scene's masks pick (``config.schedule_for``)."""
+    out = {"stages": change(schedule("default"))}
+    compact = schedule("default", compact=True)
+    out["compact_stages"] = change(compact) if compact else []
+    return out
 
 
-def stages(spec, spv: float | None = None, scale: float = 1.0) -> list[dict]:
-    """``[[stages]]`` tables from (resolution, sigma_px, iterations, lr) tuples."""
+def scaled(spec: list[dict], spv: float | None = None, scale: float = 1.0) -> list[dict]:
+    """``spec`` with every stage's steps times ``scale`` and, if given, ``spv`` samples
+    per voxel."""
     out = []
-    for res, sigma, iters, lr in spec:
-        stage = {"resolution": res, "sigma_px": sigma, "iterations": max(1, round(iters * scale)),
-                 "lr": lr}
+    for stage in spec:
+        stage = dict(stage, iterations=max(1, round(stage["iterations"] * scale)))
         if spv is not None:
             stage["samples_per_voxel"] = spv
         out.append(stage)
     return out
 
 
-def final(res: int) -> list[tuple]:
-    """The default schedule with its last stage at ``res`` (all stages at 16 for 16)."""
-    if res <= 16:
-        return [(16, s, i, lr) for _, s, i, lr in DEFAULT]
-    return DEFAULT[:-1] + [(res,) + DEFAULT[-1][1:]]
+def final(res: int):
+    """A change of schedule: the stages at its last resolution move to ``res`` (every
+    stage to 16 for 16)."""
+    def change(spec: list[dict]) -> list[dict]:
+        last = spec[-1]["resolution"]
+        return [dict(s, resolution=16 if res <= 16 else
+                     (res if s["resolution"] == last else s["resolution"])) for s in spec]
+    return change
 
 
-def stage_counts(base: list[tuple]) -> list[list[tuple]]:
-    """Schedules of 1, 2, 3 and 4 stages that end like ``base``.
+def stage_count(n: int):
+    """A change of schedule to one of 1, 3 or 4 grid resolutions that ends like it.
 
-    One to three stages keep ``base``'s total steps and first stage; the third stage is
-    the older three-stage schedule's middle one (32³, 200 steps). Four stages are the three with
-    an 8³ stage of 100 steps before them. The one equal to ``base`` is the base row.
+    1: the first stage's steps go to the next stage (the first at the last resolution
+    takes them all); 3: a 32^3 stage of 200 steps (the older three-stage schedule's
+    middle one) between the first stage and the next, which gives up those steps; 4: the
+    three with an 8^3 stage of 100 steps in front. The total of steps stays the same for
+    1 and 3.
     """
-    first, last = base[0], base[-1]
-    total = sum(it for _, _, it, _ in base)
-    middle = (32, 1.5, 200, 0.2)
-    three = [first, middle, last[:2] + (total - first[2] - middle[2], last[3])]
-    return [[last[:2] + (total, last[3])],
-            [first, last[:2] + (total - first[2], last[3])],
-            three,
-            [(8, 4.0, 100, 0.3)] + three]
+    def change(spec: list[dict]) -> list[dict]:
+        first, rest = spec[0], [dict(s) for s in spec[1:]]
+        if n == 1:
+            rest[0]["iterations"] += first["iterations"]
+            return rest
+        middle = dict(first, resolution=32, sigma_px=1.5, iterations=200, lr=0.2)
+        rest[0]["iterations"] -= middle["iterations"]
+        three = [first, middle, *rest]
+        return three if n == 3 else [dict(first, resolution=8, sigma_px=4.0, iterations=100,
+                                          lr=0.3)] + three
+    return change
 
 
 def full_sweep() -> list[tuple[str, str, dict]]:
     """(knob, value, overrides of the default preset), one knob at a time."""
     runs = [("base", "default", {})]
-    runs += [("resolution", str(r), {"stages": stages(final(r))}) for r in (16, 32, 64)]
-    runs += [("samples_per_voxel", str(s), {"stages": stages(DEFAULT, spv=s)}) for s in (1.0, 4.0)]
-    runs += [("iterations", f"x{s:g}", {"stages": stages(DEFAULT, scale=s)})
+    runs += [("resolution", str(r), both(final(r))) for r in (16, 32, 64)]
+    runs += [("samples_per_voxel", str(s), both(lambda spec, s=s: scaled(spec, spv=s)))
+             for s in (1.0, 4.0)]
+    runs += [("iterations", f"x{s:g}", both(lambda spec, s=s: scaled(spec, scale=s)))
              for s in (0.25, 0.5, 2.0)]
-    runs += [("stages", str(len(spec)), {"stages": stages(spec)})
-             for spec in stage_counts(DEFAULT) if spec != DEFAULT]
+    runs += [("stages", str(n), both(stage_count(n))) for n in (1, 3, 4)]
     runs += [("views", str(v), {"data": {"views": v}}) for v in (12, 25, 50)]
     runs += [("image_size", str(s), {"data": {"image_size": s}}) for s in (32, 48, 96, 128)]
     # 16384 rays per batch is the best preset (the preset=best row).
@@ -100,7 +115,7 @@ def full_sweep() -> list[tuple[str, str, dict]]:
     runs += [("seed", str(k), {"seed": k}) for k in (1, 2)]
     runs += [("preset", name, {}) for name in ("quick", "best")]
     runs += [("combined", "best+x2", {"optim": {"rays_per_batch": 16384},
-                                      "stages": stages(DEFAULT, scale=2.0)})]
+                                      "stages": scaled(schedule("best"), scale=2.0)})]
     return runs
 
 
@@ -132,7 +147,7 @@ def small_sweep(lights: int = 1) -> list[tuple[str, str, dict]]:
 
 def quick_sweep() -> list[tuple[str, str, dict]]:
     return [("base", "quick", {}),
-            ("resolution", "16", {"stages": stages([(16, s, i, lr) for _, s, i, lr in QUICK])}),
+            ("resolution", "16", {"stages": final(16)(schedule("quick"))}),
             ("shadow_test", "depth", {"shadow_test": "depth"})]
 
 

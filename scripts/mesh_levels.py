@@ -32,15 +32,13 @@ def silhouettes(ds, grid, meshes, cfg):
     """Mesh vs density silhouettes from the level rule's training cameras: [(IoU, area
     ratio)] per mesh (the density as the run's forward model marches it)."""
     from shadowcarve.fitting import level
-    from shadowcarve.fitting.config import shadow_config
-    from shadowcarve.fitting.evaluate import evaluation_samples
+    from shadowcarve.fitting.config import marched_factor, shadow_config
     from shadowcarve.fitting.frames import load_frames
     from shadowcarve.model.shadow import ShadowModel
 
     origins, directions = level.camera_rays(load_frames(ds, cfg.data.image_size, 10))
-    model = ShadowModel(ds.lights, ds.receivers, grid.bounds,
-                        shadow_config(cfg, evaluation_samples(cfg)))
-    seen, hits = level.silhouettes(model, grid.marched(cfg.model.supersample), meshes,
+    model = ShadowModel(ds.lights, ds.receivers, grid.bounds, shadow_config(cfg))
+    seen, hits = level.silhouettes(model, grid.marched(marched_factor(cfg)), meshes,
                                    origins, directions)
     return [(np.count_nonzero(hit & seen) / max(np.count_nonzero(hit | seen), 1),
              np.count_nonzero(hit) / max(np.count_nonzero(seen), 1)) for hit in hits]
@@ -59,6 +57,7 @@ def main() -> int:
     init("cpu")
     import trimesh
 
+    from shadowcarve.fitting.config import marched_factor
     from shadowcarve.fitting.mesh import density_level, extract
     from shadowcarve.fitting.metrics import GroundTruth, geometry
     from shadowcarve.fitting.runs import load_run
@@ -66,7 +65,7 @@ def main() -> int:
     scores = []  # per run with a ground truth: (IoU, Chamfer, F) per level
     for run in map(Path, args.runs):
         ds, grid, cfg = load_run(run, check_files=False)
-        sigma = grid.marched(cfg.model.supersample).sigma_numpy()  # what the mesh is cut from
+        sigma = grid.marched(marched_factor(cfg)).sigma_numpy()  # what the mesh is cut from
         meshes = [extract(sigma, grid.bounds, density_level(grid.voxel_size, tau),
                           smooth_pairs=cfg.mesh.smooth_pairs) for tau in args.optical_depths]
         gt = GroundTruth(trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")) \

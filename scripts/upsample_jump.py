@@ -29,8 +29,8 @@ def main() -> int:
     from shadowcarve.backend import init
 
     init("cpu")
-    from shadowcarve.fitting.config import shadow_config
-    from shadowcarve.fitting.evaluate import evaluation_samples, heldout_metrics
+    from shadowcarve.fitting.config import marched_factor, shadow_config
+    from shadowcarve.fitting.evaluate import heldout_metrics
     from shadowcarve.fitting.frames import load_frames
     from shadowcarve.fitting.runs import load_run
     from shadowcarve.model.shadow import ShadowModel
@@ -39,11 +39,10 @@ def main() -> int:
     res = grid.res
     frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views)
     heldout = [int(i) for i in np.flatnonzero(frames.heldout)]
-    model = ShadowModel(ds.lights, ds.receivers, grid.bounds,
-                        shadow_config(cfg, evaluation_samples(cfg)))
+    model = ShadowModel(ds.lights, ds.receivers, grid.bounds, shadow_config(cfg))
     for r in [res, *args.res]:
         g = grid if r == res else grid.upsampled(r)
-        numbers = heldout_metrics(model, g.marched(cfg.model.supersample), ds, heldout)
+        numbers = heldout_metrics(model, g.marched(marched_factor(cfg)), ds, heldout)
         print(json.dumps({"res": r, "fitted_at": res, **{k: round(v, 4) for k, v in numbers.items()}}),
               flush=True)
     return 0

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from shadowcarve.elements import Bounds
+from shadowcarve.fitting.config import PRESETS, merge, resolve, schedule_for
 from shadowcarve.fitting.evidence import prune_unsupported, solid_parts, undetermined
-from shadowcarve.fitting.frames import thin_fraction, working_width
+from shadowcarve.fitting.frames import compact_masks, thin_fraction, working_width
 from shadowcarve.model.grid import DensityGrid
 
 BOX = Bounds((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
@@ -83,6 +84,24 @@ def test_working_width_follows_the_thinnest_parts():
     assert thin_fraction(masks, 64) > 0.25
     assert working_width(masks, 64, 0.25) == 128
     assert working_width(masks[:, :, :64], 64, 0.25) == 64  # never above the data's own
+
+
+def test_the_compact_schedule_runs_where_the_masks_are_compact_and_it_is_cheaper():
+    masks = np.zeros((2, 128, 128), bool)
+    masks[:, 40:70, 40:70] = True
+    assert compact_masks(masks, 64, 0.25)
+    masks[:, 10:120, 100:102] = masks[:, 10:120, 110:112] = masks[:, 10:120, 118:120] = True
+    assert not compact_masks(masks, 64, 0.25)  # legs a 64 px image or march would lose
+    one = PRESETS["default"]
+    assert any(0 < s.supersample < one.model.supersample for s in one.compact_stages)
+    assert schedule_for(one, True).stages == one.compact_stages
+    assert schedule_for(one, False).stages == one.stages
+    assert schedule_for(schedule_for(one, True), True) == schedule_for(one, True)
+    several = resolve("default", lights=4)  # marches every stage as the grid is anyway
+    assert schedule_for(several, True).stages == several.stages
+    own = merge(one, {"stages": [{"resolution": 8, "sigma_px": 1.0, "iterations": 2,
+                                  "lr": 0.2}]}, "a config file")
+    assert own.compact_stages == () and schedule_for(own, True).stages == own.stages
 
 
 def test_shadow_recall_tells_a_hull_that_misses_the_object(tiny):

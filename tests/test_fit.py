@@ -11,12 +11,19 @@ import trimesh
 from shadowcarve.cli import main
 from shadowcarve.elements import Bounds
 from shadowcarve.errors import DatasetError, ShadowcarveError
-from shadowcarve.fitting.config import PRESETS, difference, merge, resolve
+from shadowcarve.fitting.config import (
+    PRESETS,
+    difference,
+    load_toml,
+    marched_factor,
+    merge,
+    resolve,
+    shadow_config,
+)
 from shadowcarve.fitting.mesh import SURFACE_OPTICAL_DEPTH, extract
 from shadowcarve.fitting.pipeline import run_fit
 
 from .conftest import sphere_dataset
-
 
 #: Scoring against the ground truth on fewer points: a barely fitted mesh far from the
 #: ground truth makes the Chamfer queries slow, and the tests need only its order.
@@ -24,10 +31,11 @@ SMALL_SCORE = {"surface_samples": 5000, "iou_lattice": 48}
 
 
 def shrunk(preset):
-    """A preset with every stage cut to 2 iterations and small images."""
+    """A preset with every stage (of both schedules) cut to 2 iterations and small images."""
     base = PRESETS[preset]
     stages = [dict(s.__dict__, iterations=2) for s in base.stages]
-    return merge(base, {"stages": stages, "data": {"image_size": 16},
+    compact = [dict(s.__dict__, iterations=2) for s in base.compact_stages]
+    return merge(base, {"stages": stages, "compact_stages": compact, "data": {"image_size": 16},
                         "optim": {"start": "hull"}, "score": SMALL_SCORE,
                         "carve": {"resolution": 16, "iterations": 2}}, preset)
 
@@ -43,6 +51,11 @@ def test_every_preset_runs(preset, tiny, tmp_path):
                                    "chamfer", "fscore"}
     written = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert written["method"] == "fit" and written["hull"]["start"] == "hull"
+    # The tiny sphere's masks are compact: a preset with a compact schedule ran it.
+    ran = load_toml(tmp_path / "run" / "config.toml")["stages"]
+    expected = PRESETS[preset].compact_stages or PRESETS[preset].stages
+    assert [s["supersample"] for s in ran] == [s.supersample for s in expected]
+    assert len(written["time"]["stages_s"]) == len(expected)
 
 
 def test_carve_method_and_depth_test(tiny, tmp_path):
@@ -223,6 +236,35 @@ def test_cli_says_when_the_preset_is_for_several_lights(tiny, tmp_path, capsys):
     assert main(["fit", str(tiny), "--config", str(toml), "--out", str(tmp_path / "b")]) == 0
     assert "the dataset has" not in capsys.readouterr().err
     assert "min_image_size = 64" in (tmp_path / "b" / "config.toml").read_text()
+
+
+def _stage_losses(tiny, out, model_supersample: int, stage_supersample: int) -> list:
+    stage = {"resolution": 8, "sigma_px": 1.0, "iterations": 3, "lr": 0.2}
+    cfg = merge(shrunk("quick"), {
+        "model": {"supersample": model_supersample},
+        "stages": [dict(stage, supersample=stage_supersample), stage]}, "test")
+    run_fit(tiny, out, cfg, renders=False)
+    steps = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    return [s["loss"] for s in steps if "loss" in s]
+
+
+def test_a_stage_marches_at_its_own_supersampling(tiny, tmp_path):
+    # A first stage marching as it is, in a fit that ends supersampled, takes the steps a
+    # fit marching as it is throughout takes; the stage after it does not.
+    mixed = _stage_losses(tiny, tmp_path / "mixed", 2, 1)
+    plain = _stage_losses(tiny, tmp_path / "plain", 1, 0)
+    fine = _stage_losses(tiny, tmp_path / "fine", 2, 0)
+    assert len(mixed) == len(plain) == 6
+    assert np.allclose(mixed[:3], plain[:3], rtol=1e-5)
+    assert not np.allclose(mixed[:3], fine[:3], rtol=1e-3)
+    assert not np.allclose(mixed[3:], plain[3:], rtol=1e-3)
+    cfg = merge(PRESETS["default"], {"stages": [
+        {"resolution": 16, "sigma_px": 3.0, "iterations": 1, "lr": 0.3, "supersample": 1},
+        {"resolution": 48, "sigma_px": 1.0, "iterations": 1, "lr": 0.2}]}, "test")
+    assert [marched_factor(cfg, s) for s in cfg.stages] == [1, 2] and marched_factor(cfg) == 2
+    first, last = shadow_config(cfg, cfg.stages[0]), shadow_config(cfg)
+    assert first.samples_per_voxel == 2 * last.samples_per_voxel  # per marched voxel
+    assert 2 * first.shadow_bias_voxels == last.shadow_bias_voxels
 
 
 def test_views_and_eval_every(tiny, tmp_path):

@@ -76,6 +76,9 @@ class Stage:
     samples_per_voxel: float = field(default=ShadowConfig.samples_per_voxel,
                                      metadata=_range(0.1, 64.0))
     """Camera and light samples per voxel length along a ray (training and evaluation)."""
+    supersample: int = field(default=0, metadata=_range(0, 4))
+    """How much finer than the grid this stage marches it (``model.supersample``); 0: as
+    ``model.supersample``."""
 
     @property
     def label(self) -> str:
@@ -286,6 +289,13 @@ class FitConfig:
     depth_map: DepthMapConfig = field(default_factory=DepthMapConfig)
     stages: tuple[Stage, ...] = ()
     """The coarse-to-fine schedule."""
+    compact_stages: tuple[Stage, ...] = ()
+    """A cheaper schedule run instead of ``stages`` where the masks are compact (at most
+    ``data.max_thin_fraction`` of their shadow pixels in parts narrower than two pixels
+    at ``data.min_image_size``: no legs, rods or wires that marching the grid as it is
+    would lose) and it marches some stage coarser than ``model.supersample``
+    (:func:`schedule_for`); empty: always ``stages``. Setting ``stages`` in a config file
+    drops it unless the file sets it too."""
     eval_every: int = field(default=0, metadata=_range(0))
     """Also evaluate every n steps within a stage (anytime curves); 0: only at the end of
     each stage. Evaluation time is not counted in the recorded training time."""
@@ -293,12 +303,15 @@ class FitConfig:
 
 # quick: a short 32^3 finish on 48 px images; default: a long 48^3 stage straight after
 # 16^3 (a short finer stage ends below where it started: upsampling first costs mask
-# agreement); best: default with twice the rays per step (docs/fit.md, presets).
+# agreement), whose first two thirds march the grid as it is where the masks are compact;
+# best: default with twice the rays per step (docs/fit.md, presets).
 _DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(48, 1.0, 600, 0.2))
+_COMPACT_STAGES = (Stage(16, 3.0, 150, 0.3, supersample=1),
+                   Stage(48, 1.0, 400, 0.2, supersample=1), Stage(48, 1.0, 200, 0.15))
 PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(min_image_size=48),
                        stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),
-    "default": FitConfig(stages=_DEFAULT_STAGES),
+    "default": FitConfig(stages=_DEFAULT_STAGES, compact_stages=_COMPACT_STAGES),
     "best": FitConfig(optim=OptimConfig(rays_per_batch=16384), stages=_DEFAULT_STAGES),
 }
 
@@ -311,19 +324,39 @@ SEVERAL_LIGHTS = {"data": {"min_image_size": 96}, "reg": {"area_step": 0.0},
                   "model": {"supersample": 1}, "optim": {"shadow_tiles": 0.5}}
 
 
-def shadow_config(cfg: FitConfig, samples_per_voxel: float | None = None):
-    """The forward model's settings for the marched grid of a fit.
+def schedule_for(cfg: FitConfig, compact: bool) -> FitConfig:
+    """``cfg`` with the schedule its fit runs as ``stages``: ``compact_stages`` where the
+    masks are ``compact`` and that schedule marches some stage coarser than
+    ``model.supersample`` (with several lights the presets march every stage as the grid
+    is, so it would gain nothing), else ``stages``."""
+    coarser = any(0 < s.supersample < cfg.model.supersample for s in cfg.compact_stages)
+    if compact and coarser:
+        return dataclasses.replace(cfg, stages=cfg.compact_stages)
+    return cfg
 
-    ``samples_per_voxel`` is per voxel of the fit's grid (default: the last stage's, what
-    the fit ends on and is evaluated with); the marched grid is
-    ``cfg.model.supersample`` times finer, so its per-voxel settings are scaled to keep
-    the samples per world length, the shadow bias's world length and the light map's
-    rays the same.
+
+def marched_factor(cfg: FitConfig, stage: Stage | None = None) -> int:
+    """How many times finer per axis than the fit's grid ``stage`` marches it (default:
+    the last stage, what the fit ends on, is evaluated with and writes)."""
+    if stage is None and cfg.stages:
+        stage = cfg.stages[-1]
+    return (stage.supersample if stage is not None else 0) or cfg.model.supersample
+
+
+def shadow_config(cfg: FitConfig, stage: Stage | None = None):
+    """The forward model's settings for the marched grid of a fit's ``stage`` (default:
+    the last, what the fit ends on and is evaluated with).
+
+    ``samples_per_voxel`` is per voxel of the fit's grid; the marched grid is
+    :func:`marched_factor` times finer, so its per-voxel settings are scaled to keep the
+    samples per world length, the shadow bias's world length and the light map's rays
+    the same.
     """
-    if samples_per_voxel is None:
-        samples_per_voxel = cfg.stages[-1].samples_per_voxel if cfg.stages else \
-            Stage.samples_per_voxel
-    f = cfg.model.supersample
+    if stage is None and cfg.stages:
+        stage = cfg.stages[-1]
+    samples_per_voxel = stage.samples_per_voxel if stage is not None else \
+        Stage.samples_per_voxel
+    f = marched_factor(cfg, stage)
     base = ShadowConfig()
     return ShadowConfig(test=cfg.shadow_test, samples_per_voxel=samples_per_voxel / f,
                         shadow_bias_voxels=cfg.model.shadow_bias_voxels * f,
@@ -412,6 +445,8 @@ def _check_bounds(name: str, value):
 def merge(base: FitConfig, overrides: dict, where: str) -> FitConfig:
     """``base`` with the (nested) keys of ``overrides`` replaced; checked."""
     merged = to_dict(base)
+    if "stages" in overrides and "compact_stages" not in overrides:
+        merged["compact_stages"] = []  # a schedule of one's own replaces both
     for key, value in overrides.items():
         if isinstance(value, dict) and isinstance(merged.get(key), dict):
             merged[key] = {**merged[key], **value}

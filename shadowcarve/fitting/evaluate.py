@@ -14,7 +14,7 @@ from ..elements import Bounds
 from ..model.grid import DensityGrid
 from ..model.jit import point_array, vector_array
 from ..model.shadow import ShadowConfig, ShadowModel
-from .config import FitConfig, shadow_config
+from .config import FitConfig, marched_factor, shadow_config
 from .frames import FrameSet
 from .mesh import density_level, extract
 from .mesh_masks import mask_iou
@@ -169,7 +169,7 @@ class RunMetrics:
 def evaluation_samples(cfg: FitConfig) -> float:
     """Samples per voxel the evaluation marches with: the last stage's (what the fit
     ended on), or a stage's default for carving alone."""
-    return shadow_config(cfg).samples_per_voxel * cfg.model.supersample
+    return shadow_config(cfg).samples_per_voxel * marched_factor(cfg)
 
 
 class Evaluator:
@@ -195,7 +195,7 @@ class Evaluator:
         carve_bias = cfg.model.shadow_bias_voxels * cfg.carve.resolution / fit_res
         # Built once: each model caches its light maps' geometry.
         self._models = {
-            True: ShadowModel(dataset.lights, dataset.receivers, bounds, shadow_config(cfg, spv)),
+            True: ShadowModel(dataset.lights, dataset.receivers, bounds, shadow_config(cfg)),
             False: ShadowModel(dataset.lights, dataset.receivers, bounds,
                                ShadowConfig(test=cfg.shadow_test, samples_per_voxel=spv,
                                             shadow_bias_voxels=carve_bias))}
@@ -209,7 +209,7 @@ class Evaluator:
 
     def view(self, grid: DensityGrid) -> DensityGrid:
         """What the forward model marches for a fitted grid (and what the mesh is cut from)."""
-        return grid.marched(self.cfg.model.supersample)
+        return grid.marched(marched_factor(self.cfg))
 
     def numbers(self, grid: DensityGrid, mesh: trimesh.Trimesh | None,
                 fitted: bool = True) -> Metrics:
@@ -236,7 +236,7 @@ class Evaluator:
         is kept with the raw values it was made from, as the mesh is."""
         if self._last_occupancy is None or self._last_occupancy[0] is not grid.raw:
             self._last_occupancy = (grid.raw, sparse_occupancy(
-                grid, self.cfg.model.sparse, self.cfg.model.supersample)[0])
+                grid, self.cfg.model.sparse, marched_factor(self.cfg))[0])
         return self._last_occupancy[1]
 
     def level(self, grid: DensityGrid) -> float:

@@ -133,6 +133,18 @@ def thin_fraction(masks: np.ndarray, width: int) -> float:
     return lost / max(int(masks.sum()), 1)
 
 
+def compact_masks(masks: np.ndarray, min_width: int, max_thin: float) -> bool:
+    """Whether at most ``max_thin`` of the shadow pixels of ``masks`` (bool (F, H, W); a
+    sample of the frames is enough) lie in parts narrower than two pixels of an image
+    ``min_width`` wide: no legs, rods or wires that a coarse working image or march loses."""
+    return thin_fraction(masks, min_width) <= max_thin
+
+
+def mask_sample(masks: np.ndarray) -> np.ndarray:
+    """About 24 of the frames' masks, evenly spread: enough to judge their thin parts."""
+    return masks[::max(1, len(masks) // 24)]
+
+
 def working_width(masks: np.ndarray, min_width: int, max_thin: float) -> int:
     """The smallest width of :data:`WIDTH_LADDER` (at least ``min_width``, at most the
     masks' own) at which at most ``max_thin`` of the shadow pixels lie in parts narrower
@@ -169,7 +181,7 @@ def load_frames(ds: Dataset, image_size: int, holdout_every: int, views: int = 0
     if not full_masks.any():
         raise DatasetError(f"{ds.root}: every mask is empty: there is no shadow to fit")
     if image_size <= 0:
-        image_size = working_width(full_masks[::max(1, len(full_masks) // 24)], min_size, max_thin)
+        image_size = working_width(mask_sample(full_masks), min_size, max_thin)
     w = min(int(image_size), full.w)
     intr = full.scaled(w, max(1, round(w * full.h / full.w)))
     # Frames of one physical camera share its rays.

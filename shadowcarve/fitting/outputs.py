@@ -10,7 +10,7 @@ import numpy as np
 from ..files import write_atomic
 from ..scene.meshes import write_mesh_atomic
 from . import report
-from .config import save_toml
+from .config import marched_factor, save_toml
 from .evaluate import RunMetrics, predict_frame, predict_frames
 from .evidence import undetermined
 from .methods import view_sources
@@ -46,7 +46,7 @@ def write_run(state, metrics: RunMetrics, out, renders: bool = True) -> None:
     np.savez(out / "density.npz", sigma=state.grid.sigma_numpy(), raw=np.asarray(state.grid.raw),
              bounds=np.asarray(state.bounds.to_json()), resolution=state.grid.res,
              density_level=metrics.density_level,
-             supersample=state.cfg.model.supersample if fitted else 1)
+             supersample=marched_factor(state.cfg) if fitted else 1)
     view = state.evaluator.view(state.grid) if fitted else state.grid
     view.write_vol(out / "density.vol")
     if state.depth is not None:

@@ -25,11 +25,11 @@ from ..elements import Bounds
 from ..errors import DatasetError
 from ..model.grid import DensityGrid
 from .carve import OPAQUE_PER_VOXEL, carve
-from .config import FitConfig, save_toml
+from .config import FitConfig, marched_factor, save_toml, schedule_for
 from .depth_map import DepthMapResult, as_density, fit_depth_map, mesh_of, nearest_resampled
 from .evaluate import Evaluator, Metrics, RunMetrics, heldout_metrics
 from .evidence import TrainingError, prune_unsupported, undetermined
-from .frames import FrameSet, load_frames
+from .frames import FrameSet, compact_masks, load_frames, mask_sample
 from .mesh import extract
 from .methods import Candidate, candidate_methods, choice_record, kept, view_sources
 from .region import hull_bounds, start_region
@@ -185,6 +185,8 @@ def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
     """
     frames = load_frames(dataset, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views,
                          cfg.data.min_image_size, cfg.data.max_thin_fraction)
+    cfg = schedule_for(cfg, compact_masks(mask_sample(frames.full_masks), cfg.data.min_image_size,
+                                          cfg.data.max_thin_fraction))
     bounds, bounds_from = choose_bounds(dataset, frames, cfg)
     gt = trimesh.load(Path(dataset.root) / dataset.gt_mesh_path, force="mesh") \
         if dataset.gt_mesh_path else None
@@ -318,7 +320,7 @@ def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConf
     and return a record of what was removed; with a ground truth the record also has the
     unpruned mesh's geometry numbers, so every run shows what pruning changed."""
     grid = trainer.grid
-    error = TrainingError(evaluator.model(), frames, cfg.model.supersample, cfg.model.sparse)
+    error = TrainingError(evaluator.model(), frames, marched_factor(cfg), cfg.model.sparse)
     min_pixels = cfg.evidence.min_pixels_per_frame * error.frames
     pruned, report = prune_unsupported(grid, evaluator.level(grid), error, min_pixels)
     record = report.to_json()

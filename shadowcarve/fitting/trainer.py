@@ -27,7 +27,7 @@ from ..model.jit import float_array, point_array, uint_array, vector_array
 from ..model.occupancy import Occupancy
 from ..model.shadow import ShadowModel
 from . import regularizers
-from .config import FitConfig, Stage, shadow_config
+from .config import FitConfig, Stage, marched_factor, shadow_config
 from .frames import FrameSet
 from .optim import Adam
 from .tiles import TileSampler
@@ -259,6 +259,8 @@ class Trainer:
         """False when the carved hull missed observed shadows (``optim.start = "auto"``
         then starts from empty space)."""
         self.grid: DensityGrid | None = None
+        self.factor = marched_factor(cfg, cfg.stages[0] if cfg.stages else None)
+        """How much finer than the grid the current stage marches it."""
         self.occupied_share = 1.0
         """Share of the marched cells that can hold density, at the last rebuild of the
         occupancy (1.0 where none was built)."""
@@ -284,7 +286,7 @@ class Trainer:
             self.occupied_share = 1.0
             return None
         occupancy, self.occupied_share = sparse_occupancy(
-            self.grid, self.cfg.model.sparse, self.cfg.model.supersample, allowed)
+            self.grid, self.cfg.model.sparse, self.factor, allowed)
         return occupancy
 
     def starts_from_hull(self) -> bool:
@@ -352,7 +354,7 @@ class Trainer:
         jitter = float_array(rng.random(dr.width(ray_idx)))
         grid = self.grid
         dr.enable_grad(grid.raw)
-        view = grid.marched(self.cfg.model.supersample)
+        view = grid.marched(self.factor)
         pred = model.predict(view, view.sigma(), light, origin, direction, jitter, occupancy)
         # Each ray's weight keeps every per-ray term's expectation the uniform one.
         weight = None if weight is None else float_array(weight)
@@ -402,8 +404,9 @@ class Trainer:
         stage_start = time.perf_counter()
         eval_at_start = self.history.eval_s
         rng = np.random.default_rng([self.cfg.seed, k])
+        self.factor = marched_factor(self.cfg, stage)
         model = ShadowModel(self.lights, self.receivers, self.bounds,
-                            shadow_config(self.cfg, stage.samples_per_voxel))
+                            shadow_config(self.cfg, stage))
         if stage.sigma_px not in self._targets:  # this stage's and all later ones' at once
             self._targets = self.frames.targets_for(s.sigma_px for s in self.cfg.stages[k:])
         targets = float_array(self._targets[stage.sigma_px])
