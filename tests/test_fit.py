@@ -98,8 +98,13 @@ def test_resume_gives_the_same_result(tiny, tmp_path, area_step, cut, bias_max):
     default, ``None``; a bias that jumped with the density's direction would send
     same-seed runs apart) and with the fixed one (0). With the step (the default,
     ``None``), same-seed runs end in one of two states a hundredth apart in raw value at
-    a few dozen nodes, so those may differ."""
+    a few dozen nodes, so those may differ. With the oblique bias, same-seed runs of the
+    compact schedule (marched as the grid is) already differ at 0.2 % of the nodes by up
+    to 0.26, so there the resume is held to the fine schedule; the fixed bias resumes
+    through the compact one."""
     cfg = shrunk("default")
+    if bias_max is None:
+        cfg = merge(cfg, {"compact_stages": []}, "test")
     if bias_max is not None:
         cfg = merge(cfg, {"model": {"shadow_bias_max_voxels": bias_max}}, "test")
     if area_step is not None:

@@ -174,7 +174,8 @@ def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
     dataset
         A loaded dataset.
     cfg
-        The full configuration (``config.resolve``).
+        The full configuration (``config.resolve``); the returned state's has the schedule
+        that ran as its ``stages`` (``config.schedule_for``, from the masks).
     out : path, optional
         Run folder for a checkpoint after every stage (nothing else is written here).
     resume
