@@ -11,6 +11,12 @@ fit cannot be expected to predict the masks better than the true shape does
 unless it distorts the shape to suit the model; when it does (its held-out mask
 IoU is higher than this), the model's bias, not the optimiser, shapes the result.
 Needs the dataset (``data/NAME``, written by ``shadowcarve synth`` or a first fit).
+
+    python scripts/oracle_masks.py --run runs/validation-default/cup_l1 --optical-depth 1 4
+
+With ``--run`` the truth is voxelised on that run's grid over its bounds and marched
+exactly as the run's fit was (its ``config.toml``: the marched factor, the shadow bias,
+the samples), and the fit's own held-out mask IoU is printed beside it.
 """
 
 from __future__ import annotations
@@ -25,25 +31,60 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def voxelised(mesh, bounds, res: int, sub: int = 3) -> np.ndarray:
-    """Occupied fraction of each voxel of a res^3 grid over ``bounds``, [z, y, x]."""
-    from shadowcarve.fitting.metrics import inside_mesh
+def truth_grids(mesh, bounds, res: int, depths):
+    """``(depth, DensityGrid)`` of the truth voxelised on ``res``^3 over ``bounds`` at each
+    optical depth per voxel."""
+    from shadowcarve.fitting.metrics import voxel_fraction
+    from shadowcarve.model.grid import DensityGrid
 
-    lo, hi = np.asarray(bounds.lo), np.asarray(bounds.hi)
-    n = res * sub
-    axes = [lo[i] + (np.arange(n) + 0.5) / n * (hi[i] - lo[i]) for i in range(3)]
-    z, y, x = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
-    inside = inside_mesh(mesh, np.stack([x, y, z], -1).reshape(-1, 3)).reshape(n, n, n)
-    return inside.reshape(res, sub, res, sub, res, sub).mean(axis=(1, 3, 5))
+    fraction = voxel_fraction(mesh, bounds, res)
+    empty = DensityGrid(bounds, res)
+    for depth in depths:
+        raw = empty.activation.raw_for(fraction * depth / empty.voxel_size)
+        yield depth, DensityGrid(bounds, res, raw.astype(np.float32), empty.activation)
+
+
+def as_run(run: Path, depths) -> int:
+    """The truth's held-out masks under a run's own forward model, beside the fit's."""
+    import trimesh
+
+    from shadowcarve.data.dataset import load_dataset
+    from shadowcarve.elements import Bounds
+    from shadowcarve.fitting.config import marched_factor, shadow_config
+    from shadowcarve.fitting.evaluate import heldout_metrics
+    from shadowcarve.fitting.frames import load_frames
+    from shadowcarve.fitting.runs import run_config
+    from shadowcarve.model.shadow import ShadowModel
+
+    metrics = json.loads((run / "metrics.json").read_text())
+    cfg = run_config(run)
+    ds = load_dataset(Path(metrics["dataset"]))
+    bounds = Bounds.from_json(metrics["bounds"])
+    frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views,
+                         cfg.data.min_image_size, cfg.data.max_thin_fraction)
+    heldout = [int(i) for i in np.flatnonzero(frames.heldout)]
+    model = ShadowModel(ds.lights, ds.receivers, bounds, shadow_config(cfg))
+    mesh = trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")
+    with np.load(run / "density.npz") as data:
+        res = int(data["sigma"].shape[0])
+    for depth, grid in truth_grids(mesh, bounds, res, depths):
+        numbers = heldout_metrics(model, grid.marched(marched_factor(cfg)), ds, heldout)
+        print(json.dumps({"run": run.name, "res": res, "optical_depth_per_voxel": depth,
+                          "fit_mask_iou": round(metrics["fit"]["mask_iou"], 4),
+                          **{k: round(v, 4) for k, v in numbers.items()}}), flush=True)
+    return 0
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("scene", help="dataset name under data/")
+    parser.add_argument("scene", nargs="?", help="dataset name under data/")
+    parser.add_argument("--run", type=Path, help="a run folder: march the truth as it did")
     parser.add_argument("--res", type=int, nargs="+", default=[32])
     parser.add_argument("--optical-depth", type=float, nargs="+", default=[2.0],
                         help="optical depth per voxel inside the object")
     args = parser.parse_args()
+    if (args.scene is None) == (args.run is None):
+        parser.error("give a scene or --run RUN")
     sys.path.insert(0, str(ROOT))
     from shadowcarve.backend import init
 
@@ -55,9 +96,10 @@ def main() -> int:
     from shadowcarve.fitting.evaluate import heldout_metrics
     from shadowcarve.fitting.frames import load_frames
     from shadowcarve.fitting.pipeline import clip_to_receivers
-    from shadowcarve.model.grid import DensityGrid
     from shadowcarve.model.shadow import ShadowModel
 
+    if args.run is not None:
+        return as_run(args.run, args.optical_depth)
     ds = load_dataset(ROOT / "data" / args.scene)
     data = PRESETS["default"].data
     frames = load_frames(ds, data.image_size, data.holdout_every)
@@ -66,11 +108,7 @@ def main() -> int:
     heldout = [int(i) for i in np.flatnonzero(frames.heldout)]
     model = ShadowModel(ds.lights, ds.receivers, bounds)
     for res in args.res:
-        fraction = voxelised(mesh, bounds, res)
-        empty = DensityGrid(bounds, res)
-        for depth in args.optical_depth:
-            raw = empty.activation.raw_for(fraction * depth / empty.voxel_size)
-            grid = DensityGrid(bounds, res, raw.astype(np.float32), empty.activation)
+        for depth, grid in truth_grids(mesh, bounds, res, args.optical_depth):
             numbers = heldout_metrics(model, grid, ds, heldout)
             print(json.dumps({"scene": args.scene, "res": res, "optical_depth_per_voxel": depth,
                               **{k: round(v, 4) for k, v in numbers.items()}}), flush=True)

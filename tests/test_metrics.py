@@ -4,9 +4,17 @@ import numpy as np
 import pytest
 import trimesh
 
+from shadowcarve.elements import Bounds
 from shadowcarve.fitting.frames import chosen_cameras
-from shadowcarve.fitting.metrics import (GroundTruth, geometry, inside_lattice, inside_mesh,
-                                         lattice, lattice_axes)
+from shadowcarve.fitting.metrics import (
+    GroundTruth,
+    geometry,
+    inside_lattice,
+    inside_mesh,
+    lattice,
+    lattice_axes,
+    voxel_fraction,
+)
 
 
 @pytest.fixture(scope="module")
@@ -28,6 +36,22 @@ def test_scaled_sphere_has_the_known_iou_and_chamfer(variant, unit_sphere):
     # Every point of either surface is 0.1 from the other: Chamfer = 0.1 / diagonal.
     assert m.chamfer == pytest.approx(0.1 / (2 * np.sqrt(3)), rel=0.05)
     assert m.fscore < 0.01  # 0.1 is far above 1 % of the diagonal (0.035)
+
+
+def test_voxel_fraction_of_a_box_on_voxel_faces_is_exact(variant):
+    """A box whose faces lie on voxel faces fills its voxels and nothing else; [z, y, x]."""
+    box = trimesh.creation.box(bounds=[[-0.5, -0.25, 0.0], [0.5, 0.75, 0.5]])
+    frac = voxel_fraction(box, Bounds((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0)), 8)
+    expect = np.zeros((8, 8, 8))
+    expect[4:6, 3:7, 2:6] = 1.0  # z in [0, 0.5], y in [-0.25, 0.75], x in [-0.5, 0.5]
+    np.testing.assert_array_equal(frac, expect)
+
+
+def test_voxel_fraction_of_a_sphere_sums_to_its_volume(variant):
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.8)
+    frac = voxel_fraction(sphere, Bounds((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0)), 16)
+    assert frac.sum() * (2.0 / 16) ** 3 == pytest.approx(4 / 3 * np.pi * 0.8**3, rel=0.01)
+    assert 0.0 < frac[8, 8, 14] < 1.0 and frac[8, 8, 8] == 1.0 and frac[0, 0, 0] == 0.0
 
 
 def test_inside_mesh_counts_crossings(variant):

@@ -132,6 +132,33 @@ def test_mesh_levels_recuts_a_fit(sphere_run):
     assert mean.startswith(f"mean over 2 runs: 0.1: IoU {iou} (worst {iou})"), mean
 
 
+def test_grid_ceiling_scores_the_truth_on_the_fits_grid(sphere_run):
+    """scripts/grid_ceiling.py: the fit's row is the run's numbers, and a sphere voxelised on
+    the fit's grid scores near 1 (better on a finer grid)."""
+    run, metrics = sphere_run
+    done = subprocess.run([sys.executable, "scripts/grid_ceiling.py", "--json", str(run),
+                           "--res", "64"], cwd=REPO, capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    row = json.loads(done.stdout.strip().splitlines()[-1])
+    assert row["fit"]["volumetric_iou"] == pytest.approx(metrics["fit"]["volumetric_iou"])
+    own = row[str(row["res"])]
+    assert 0.85 < own["volumetric_iou"] < row["64"]["volumetric_iou"] + 0.01
+    assert row["64"]["volumetric_iou"] > 0.95
+
+
+def test_oracle_masks_marches_the_truth_as_the_run_did(sphere_run):
+    """scripts/oracle_masks.py --run: the fit's own held-out mask IoU beside the truth's,
+    which for a sphere the forward model predicts well."""
+    run, metrics = sphere_run
+    done = subprocess.run([sys.executable, "scripts/oracle_masks.py", "--run", str(run),
+                           "--optical-depth", "4"], cwd=REPO, capture_output=True, text=True,
+                          check=False)
+    assert done.returncode == 0, done.stderr
+    line = json.loads(done.stdout.strip().splitlines()[-1])
+    assert line["fit_mask_iou"] == pytest.approx(metrics["fit"]["mask_iou"], abs=1e-4)
+    assert line["mask_iou"] > 0.8
+
+
 def test_upsample_jump_evaluates_a_fit_and_its_upsampled_grid(sphere_run):
     """scripts/upsample_jump.py: one line per resolution, the fitted one first."""
     run, metrics = sphere_run

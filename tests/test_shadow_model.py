@@ -199,3 +199,50 @@ def test_uniform_shadow_bias_is_a_length():
     grid = DensityGrid(BOUNDS, 8)
     assert model._node_bias(grid, grid.sigma(), 0, grid.node_positions(), None) == \
         pytest.approx(3.0 * grid.voxel_size)
+
+
+def test_box_filter_matches_scipys_with_clamped_faces(variant):
+    import mitsuba as mi
+    from scipy import ndimage
+
+    from shadowcarve.model.shadow import _box_filtered
+
+    res = 9
+    values = np.random.default_rng(5).random((res,) * 3).astype(np.float32)
+    ours = np.asarray(_box_filtered(mi.Float(values.ravel()), res, 1)).reshape((res,) * 3)
+    np.testing.assert_allclose(ours, ndimage.uniform_filter(values, 3, mode="nearest"),
+                               rtol=1e-5, atol=1e-6)
+
+
+def test_box_filtered_normals_follow_a_voxel_staircase_better(variant):
+    """A plane voxelised as a staircase: the raw central differences turn with its steps,
+    those of the box-filtered density point along the plane's normal."""
+    import mitsuba as mi
+
+    from shadowcarve.model.shadow import _box_filtered, _density_gradient
+
+    res = 24
+    grid = DensityGrid(BOUNDS, res)
+    c = (np.arange(res) + 0.5) / res
+    zz, yy, xx = np.meshgrid(c, c, c, indexing="ij")
+    normal = np.array([1.0, 2.0, 0.0]) / np.sqrt(5.0)
+    inside = (xx * normal[0] + yy * normal[1]) < 0.9
+    values = mi.Float(np.where(inside, 40.0, 0.0).ravel().astype(np.float32))
+    idx = mi.UInt32(np.arange(res**3, dtype=np.uint32))
+
+    def angles(field):
+        g = np.stack([np.asarray(a) for a in _density_gradient(field, grid, idx)], -1)
+        norm = np.linalg.norm(g, axis=-1)
+        cos = -(g @ normal) / np.maximum(norm, 1e-30)
+        return np.degrees(np.arccos(np.clip(cos, -1, 1))), norm
+
+    raw, norm = angles(values)
+    blurred, _ = angles(_box_filtered(values, res, 1))
+    # The staircase's own nodes, away from the box's faces.
+    inner = np.zeros((res,) * 3, bool)
+    inner[2:-2, 2:-2, 2:-2] = True
+    at = (norm.reshape((res,) * 3) > 0) & inner
+    assert at.sum() > 100
+    raw, blurred = raw.reshape((res,) * 3)[at], blurred.reshape((res,) * 3)[at]
+    assert np.mean(blurred) < 0.5 * np.mean(raw)
+    assert np.percentile(blurred, 90) < 15.0 < np.percentile(raw, 90)

@@ -153,6 +153,9 @@ class ModelConfig:
     faces the light obliquely (``shadow_bias_voxels / cos(theta)``, clipped here: 12 is
     70 degrees): a light path crosses a lit face's density ramp over ``1 / cos(theta)``
     of its thickness. At or below ``shadow_bias_voxels``: the same bias at every node."""
+    normal_blur_nodes: int = field(default=0, metadata=_range(0, 8))
+    """Box-filter the marched density over this many nodes each way before taking the
+    oblique bias's normal (``ShadowConfig.normal_blur_nodes``); 0: unfiltered."""
     sparse: str = field(default="auto", metadata=_range(choices=("auto", "always", "never")))
     """March only the cells that can hold density (``model/occupancy.py``): rays skip the
     empty space before and after them, light rays also stop where they turn opaque, and
@@ -361,6 +364,7 @@ def shadow_config(cfg: FitConfig, stage: Stage | None = None):
     return ShadowConfig(test=cfg.shadow_test, samples_per_voxel=samples_per_voxel / f,
                         shadow_bias_voxels=cfg.model.shadow_bias_voxels * f,
                         shadow_bias_max_voxels=cfg.model.shadow_bias_max_voxels * f,
+                        normal_blur_nodes=cfg.model.normal_blur_nodes,
                         light_res_factor=base.light_res_factor / f)
 
 

@@ -130,6 +130,17 @@ def inside_lattice(mesh: trimesh.Trimesh, axes: list[np.ndarray],
     return np.ascontiguousarray(inside.transpose(2, 0, 1)).ravel()
 
 
+def voxel_fraction(mesh: trimesh.Trimesh, bounds, res: int, sub: int = 3) -> np.ndarray:
+    """The share of each voxel of a ``res``^3 grid over ``bounds`` that lies inside
+    ``mesh`` (``sub``^3 samples per voxel), float64 (res, res, res), [z, y, x]: a node grid
+    as ``fitting.mesh.extract`` and ``DensityGrid`` read it (voxel centres at nodes)."""
+    lo, hi = np.asarray(bounds.lo, float), np.asarray(bounds.hi, float)
+    n = res * sub
+    axes = [lo[i] + (np.arange(n) + 0.5) / n * (hi[i] - lo[i]) for i in range(3)]
+    inside = inside_lattice(mesh, axes).reshape(n, n, n).transpose(2, 1, 0)
+    return inside.reshape(res, sub, res, sub, res, sub).mean(axis=(1, 3, 5))
+
+
 @dataclass(frozen=True)
 class GeometryMetrics:
     """Geometry of a mesh against the ground truth."""

@@ -79,6 +79,10 @@ class ShadowConfig:
     ``shadow_bias_voxels`` (the default here, 0; a fit's is 12,
     ``fitting.config.ModelConfig``): the same bias everywhere. The gradient holds
     the bias fixed, as it does a constant one."""
+    normal_blur_nodes: int = 0
+    """Oblique bias: the normal it follows is the gradient of the density box-filtered
+    over this many nodes each way (0: of the density itself). On a voxel staircase the
+    raw gradient turns from node to node, and at grazing light the bias with it."""
 
     def __post_init__(self):
         if self.test not in SHADOW_TESTS:
@@ -204,7 +208,8 @@ class ShadowModel:
         if cfg.shadow_bias_max_voxels <= cfg.shadow_bias_voxels:
             return base
         idx = dr.arange(mi.UInt32, grid.res**3) if nodes is None else nodes
-        gradient = _density_gradient(dr.detach(sigma), grid, idx)
+        gradient = _density_gradient(_box_filtered(dr.detach(sigma), grid.res,
+                                                   cfg.normal_blur_nodes), grid, idx)
         norm = dr.norm(gradient)
         to_light = dr.normalize(self._to_light(light_index, x))
         cos = -dr.dot(gradient, to_light) / dr.maximum(norm, 1e-30)
@@ -271,6 +276,25 @@ class ShadowModel:
                           r1 + 1e4 * self.diagonal)
         dist = dr.block_sum((trans - nxt) * r_mid, stored) + last * r_end
         return mi.Texture2f(mi.TensorXf(dist, shape=(view.res, view.res, 1)))
+
+
+def _box_filtered(values, res: int, half_width: int):
+    """Node values (res^3, x fastest) averaged over a box ``2 half_width + 1`` nodes wide,
+    the box clamped at the grid's faces (as a clamped texture would be); separable."""
+    import mitsuba as mi
+
+    if half_width <= 0:
+        return values
+    idx = dr.arange(mi.UInt32, res**3)
+    for stride in (1, res, res * res):
+        i = mi.Int32((idx // stride) % res)
+        total = dr.zeros(mi.Float, res**3)
+        for offset in range(-half_width, half_width + 1):
+            j = dr.clip(i + offset, 0, res - 1)
+            total += dr.gather(mi.Float, values, idx + mi.UInt32(j - i) * stride)
+        values = total * (1.0 / (2 * half_width + 1))
+        dr.eval(values)
+    return values
 
 
 def _density_gradient(sigma, grid: DensityGrid, idx):
