@@ -159,6 +159,23 @@ def test_oracle_masks_marches_the_truth_as_the_run_did(sphere_run):
     assert line["mask_iou"] > 0.8
 
 
+def test_fit_from_truth_starts_at_the_truth(sphere_run, tmp_path):
+    """scripts/fit_from_truth.py with no steps returns the voxelised truth itself, where the
+    fit it stands beside starts empty (this dataset has too few cameras to trust a hull)."""
+    run, metrics = sphere_run
+    data = json.loads((run / "metrics.json").read_text())["dataset"]
+    scores = {}
+    for start in ("truth", "hull"):
+        done = subprocess.run([sys.executable, "scripts/fit_from_truth.py", data, "--out",
+                               str(tmp_path / start), "--start", start, "--res", "16",
+                               "--steps", "0"], cwd=REPO, capture_output=True, text=True,
+                              check=False)
+        assert done.returncode == 0, done.stderr
+        scores[start] = json.loads(done.stdout.strip().splitlines()[-1])
+    assert scores["truth"]["volumetric_iou"] > 0.6 and scores["truth"]["mask_iou"] > 0.6
+    assert scores["hull"]["volumetric_iou"] == 0.0
+
+
 def test_upsample_jump_evaluates_a_fit_and_its_upsampled_grid(sphere_run):
     """scripts/upsample_jump.py: one line per resolution, the fitted one first."""
     run, metrics = sphere_run
