@@ -63,6 +63,8 @@ def main() -> int:
 
     ds = load_dataset(args.data)
     if args.start == "truth":
+        # A study's start, not a fit's: the trainer has no such option, so this process
+        # replaces how it makes its first grid.
         mesh = trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")
         trainer.Trainer.initial_grid = truth_start(mesh)
     stage = {"resolution": args.res, "sigma_px": 48.0 / args.res, "iterations": args.steps,
