@@ -33,7 +33,8 @@ def truth_start(mesh, depth_per_voxel: float = 4.0):
     def initial_grid(trainer, stage):
         grid = DensityGrid(trainer.bounds, stage.resolution)
         fraction = voxel_fraction(mesh, trainer.bounds, stage.resolution)
-        # A trace of density everywhere keeps the raw values finite outside the object.
+        # Outside the truth a trace of density (4e-4 per voxel, far below the mesh level)
+        # rather than the activation's floor, as in every study run reported.
         sigma = np.maximum(fraction, 1e-4) * depth_per_voxel / grid.voxel_size
         return DensityGrid(trainer.bounds, stage.resolution,
                            grid.activation.raw_for(sigma).astype(np.float32), grid.activation)
