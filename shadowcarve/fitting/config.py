@@ -153,6 +153,11 @@ class ModelConfig:
     faces the light obliquely (``shadow_bias_voxels / cos(theta)``, clipped here: 12 is
     70 degrees): a light path crosses a lit face's density ramp over ``1 / cos(theta)``
     of its thickness. At or below ``shadow_bias_voxels``: the same bias at every node."""
+    shadow_bias_rule: str = field(default="oblique",
+                                  metadata=_range(choices=("oblique", "falling")))
+    """``oblique``: the two biases above; ``falling``: the light path from a node along
+    which the density keeps falling, a lit face's own ramp at any angle, and neither
+    length above (``model.shadow.ShadowConfig.shadow_bias_rule``)."""
     normal_blur_nodes: int = field(default=0, metadata=_range(0, 8))
     """Box-filter the marched density over this many nodes each way before taking the
     oblique bias's normal (``ShadowConfig.normal_blur_nodes``); 0: unfiltered."""
@@ -364,6 +369,7 @@ def shadow_config(cfg: FitConfig, stage: Stage | None = None):
     return ShadowConfig(test=cfg.shadow_test, samples_per_voxel=samples_per_voxel / f,
                         shadow_bias_voxels=cfg.model.shadow_bias_voxels * f,
                         shadow_bias_max_voxels=cfg.model.shadow_bias_max_voxels * f,
+                        shadow_bias_rule=cfg.model.shadow_bias_rule,
                         normal_blur_nodes=cfg.model.normal_blur_nodes,
                         light_res_factor=base.light_res_factor / f)
 

@@ -97,3 +97,34 @@ def optical_depth_to_light(sigma: np.ndarray, bounds: Bounds, light: Light, x: n
         inside = np.all((p >= lo) & (p <= hi), axis=1) & (s <= s_out)
         tau += np.where(inside, trilinear(sigma, (p - lo) / (hi - lo)) * step, 0.0)
     return tau
+
+
+def falling_length(sigma: np.ndarray, bounds: Bounds, x: np.ndarray, to_light: np.ndarray,
+                   step: float, count: int, tolerance: float) -> np.ndarray:
+    """Reference of :func:`shadowcarve.model.falling.falling_length`.
+
+    Parameters
+    ----------
+    sigma : numpy.ndarray, shape (R, R, R)
+        Node densities [z, y, x].
+    x, to_light : numpy.ndarray, shape (N, 3)
+        World points and unit directions toward the light.
+    step : float
+        Walk step (world length); ``count`` steps at most.
+    tolerance : float
+        A sample below the last falling one by less than this fraction of it ends the walk.
+    """
+    lo, hi = np.asarray(bounds.lo), np.asarray(bounds.hi)
+    res = sigma.shape[0]
+    idx = np.clip(np.floor((x - lo) / (hi - lo) * res), 0, res - 1).astype(int)
+    last = sigma[idx[:, 2], idx[:, 1], idx[:, 0]].astype(float)
+    length = np.zeros(len(x))
+    falling = last > 0
+    for k in range(1, count + 1):
+        p = x + (k * step) * to_light
+        u = (p - lo) / (hi - lo)
+        value = np.where(np.all((u >= 0) & (u <= 1), axis=1), trilinear(sigma, u), 0.0)
+        falling &= value < last * (1 - tolerance)
+        last = np.where(falling, value, last)
+        length = np.where(falling, k * step, length)
+    return length

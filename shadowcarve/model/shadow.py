@@ -37,6 +37,7 @@ import drjit as dr
 import numpy as np
 
 from ..elements import Bounds, Light, Receiver
+from .falling import falling_length
 from .grid import DensityGrid
 from .jit import opaque_float, point3, vector3
 from .lightmap import DeepShadowMap, stored_slices
@@ -44,6 +45,7 @@ from .march import march, occupied_part
 from .rays import box_interval, receiver_hit, segments
 
 SHADOW_TESTS = ("transmittance", "depth")
+BIAS_RULES = ("oblique", "falling")
 
 #: A density ramp whose voxel optical depth changes by this much per voxel gets half the
 #: oblique bias; much fainter ramps (noise in near-empty space) keep the base bias.
@@ -79,6 +81,12 @@ class ShadowConfig:
     ``shadow_bias_voxels`` (the default here, 0; a fit's is 12,
     ``fitting.config.ModelConfig``): the same bias everywhere. The gradient holds
     the bias fixed, as it does a constant one."""
+    shadow_bias_rule: str = "oblique"
+    """Transmittance test: how long the bias is at a node. ``oblique``:
+    ``shadow_bias_voxels``, longer where the density faces the light obliquely (above);
+    ``falling``: the light path from the node along which the density keeps falling
+    (a lit face's own ramp, :mod:`shadowcarve.model.falling`); the two lengths above are
+    then not used."""
     normal_blur_nodes: int = 0
     """Oblique bias: the normal it follows is the gradient of the density box-filtered
     over this many nodes each way (0: of the density itself). On a voxel staircase the
@@ -87,6 +95,9 @@ class ShadowConfig:
     def __post_init__(self):
         if self.test not in SHADOW_TESTS:
             raise ValueError(f"unknown shadow test {self.test!r}; choose one of {SHADOW_TESTS}")
+        if self.shadow_bias_rule not in BIAS_RULES:
+            raise ValueError(f"unknown shadow bias rule {self.shadow_bias_rule!r}; "
+                             f"choose one of {BIAS_RULES}")
 
 
 @dataclass
@@ -196,7 +207,8 @@ class ShadowModel:
         ``x``: ``shadow_bias_voxels / cos(theta)`` clipped to ``shadow_bias_max_voxels``,
         theta between the light and the density's outward normal (detached central
         differences); the base bias on faces turned away from the light (past a band
-        ``AWAY_BAND`` wide in cos) and, blended, where the gradient is faint.
+        ``AWAY_BAND`` wide in cos) and, blended, where the gradient is faint. With the
+        ``falling`` rule, the walked length of :func:`falling.falling_length` instead.
 
         Continuous in ``sigma``, so that the parallel sums' rounding, which differs from
         run to run, cannot flip a node's bias and send same-seed fits apart.
@@ -204,10 +216,12 @@ class ShadowModel:
         import mitsuba as mi
 
         cfg = self.config
+        idx = dr.arange(mi.UInt32, grid.res**3) if nodes is None else nodes
+        if cfg.shadow_bias_rule == "falling":
+            return falling_length(sigma, grid, idx, x, self._to_light(light_index, x))
         base = cfg.shadow_bias_voxels * grid.voxel_size
         if cfg.shadow_bias_max_voxels <= cfg.shadow_bias_voxels:
             return base
-        idx = dr.arange(mi.UInt32, grid.res**3) if nodes is None else nodes
         gradient = _density_gradient(_box_filtered(dr.detach(sigma), grid.res,
                                                    cfg.normal_blur_nodes), grid, idx)
         norm = dr.norm(gradient)
