@@ -16,7 +16,7 @@ import drjit as dr
 import numpy as np
 
 from .grid import DensityGrid
-from .jit import opaque_float, point3, vector3
+from .jit import opaque_float, opaque_uint, point3, vector3
 
 #: Along the walk, a sample must be below the last one by this fraction of it to count
 #: as falling: flat density (a solid's inside, empty space) ends the walk.
@@ -63,11 +63,12 @@ def falling_length(sigma, grid: DensityGrid, idx, x, to_light,
                                wrap_mode=dr.WrapMode.Clamp)
         lo, inv_extent = point3(grid.bounds.lo), vector3(1.0 / grid.extent)
         direction = dr.normalize(dr.detach(to_light)) * opaque_float(step)
-        keep = opaque_float(1.0 - FALL_TOLERANCE)
+        keep, step_length = opaque_float(1.0 - FALL_TOLERANCE), opaque_float(step)
+        last_step = opaque_uint(count)
         start = dr.gather(mi.Float, values, idx)
 
         def cond(k, last, length, falling):
-            return falling & (k <= count)
+            return falling & (k <= last_step)
 
         def body(k, last, length, falling):
             u = (dr.fma(direction, mi.Float(k), x) - lo) * inv_extent
@@ -75,7 +76,7 @@ def falling_length(sigma, grid: DensityGrid, idx, x, to_light,
             value = dr.select(inside, texture.eval(mi.Point3f(u))[0], 0.0)
             falling = value < last * keep
             last = dr.select(falling, value, last)
-            length = dr.select(falling, mi.Float(k) * opaque_float(step), length)
+            length = dr.select(falling, mi.Float(k) * step_length, length)
             return k + 1, last, length, falling
 
         state = (mi.UInt32(1), start, dr.zeros(mi.Float, dr.width(idx)), start > 0.0)

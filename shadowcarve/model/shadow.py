@@ -210,8 +210,9 @@ class ShadowModel:
         ``AWAY_BAND`` wide in cos) and, blended, where the gradient is faint. With the
         ``falling`` rule, the walked length of :func:`falling.falling_length` instead.
 
-        Continuous in ``sigma``, so that the parallel sums' rounding, which differs from
-        run to run, cannot flip a node's bias and send same-seed fits apart.
+        The oblique bias is continuous in ``sigma``, so that the parallel sums' rounding,
+        which differs from run to run, cannot flip a node's bias and send same-seed fits
+        apart; the falling walk is not.
         """
         import mitsuba as mi
 
