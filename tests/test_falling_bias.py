@@ -14,14 +14,15 @@ from .test_lightmap import LIGHTS, smooth_sigma
 from .test_shadow_model import BOUNDS, FLOOR
 
 
-def walk(sigma: np.ndarray, light: Light):
-    """Walked lengths (in voxels, [z, y, x]) at every node of ``sigma`` under ``light``,
-    through :class:`ShadowModel` with the ``falling`` rule."""
+def walk(sigma: np.ndarray, light: Light,
+         config: ShadowConfig = ShadowConfig(shadow_bias_rule="falling")):
+    """Shadow bias (in voxels, [z, y, x]) at every node of ``sigma`` under ``light``,
+    through :class:`ShadowModel` with ``config`` (by default the ``falling`` rule)."""
     import mitsuba as mi
 
     res = sigma.shape[0]
     grid = DensityGrid(BOUNDS, res)
-    model = ShadowModel([light], [FLOOR], BOUNDS, ShadowConfig(shadow_bias_rule="falling"))
+    model = ShadowModel([light], [FLOOR], BOUNDS, config)
     values = mi.Float(sigma.ravel().astype(np.float32))
     length = model._node_bias(grid, values, 0, grid.node_positions(), None)
     return np.asarray(length).reshape((res,) * 3) / grid.voxel_size
@@ -95,14 +96,8 @@ def test_falling_bias_clears_a_grazing_lit_face(variant):
     a = np.radians(85.0)
     light = Light(type="directional", direction=(-np.sin(a), -np.cos(a), 0.0))
     length = walk(sigma, light)
-    grid = DensityGrid(BOUNDS, res)
-    model = ShadowModel([light], [FLOOR], BOUNDS, ShadowConfig(shadow_bias_voxels=4.0,
-                                                               shadow_bias_max_voxels=12.0))
-    import mitsuba as mi
-
-    values = mi.Float(sigma.ravel().astype(np.float32))
-    oblique = np.asarray(model._node_bias(grid, values, 0, grid.node_positions(), None))
-    oblique = oblique.reshape((res,) * 3) / grid.voxel_size
+    oblique = walk(sigma, light, ShadowConfig(shadow_bias_voxels=4.0,
+                                              shadow_bias_max_voxels=12.0))
     j = res // 2 - 2
     column = c + 2.0 * np.tan(a) / res < 1.0 - 0.5 / res  # the way out stays in the box
     assert column.sum() >= 4

@@ -17,7 +17,7 @@ from pathlib import Path
 import tomli_w
 
 from ..errors import ShadowcarveError
-from ..model.shadow import ShadowConfig
+from ..model.shadow import BIAS_RULES, ShadowConfig
 from ..tomlfile import read_toml
 from .mesh import SURFACE_OPTICAL_DEPTH
 from .metrics import IOU_LATTICE, SURFACE_SAMPLES
@@ -153,8 +153,7 @@ class ModelConfig:
     faces the light obliquely (``shadow_bias_voxels / cos(theta)``, clipped here: 12 is
     70 degrees): a light path crosses a lit face's density ramp over ``1 / cos(theta)``
     of its thickness. At or below ``shadow_bias_voxels``: the same bias at every node."""
-    shadow_bias_rule: str = field(default="oblique",
-                                  metadata=_range(choices=("oblique", "falling")))
+    shadow_bias_rule: str = field(default="oblique", metadata=_range(choices=BIAS_RULES))
     """``oblique``: the two biases above; ``falling``: the light path from a node along
     which the density keeps falling, a lit face's own ramp at any angle, and neither
     length above (``model.shadow.ShadowConfig.shadow_bias_rule``)."""
