@@ -310,11 +310,12 @@ class FitConfig:
 
 # quick: a short 32^3 finish on 48 px images; default: a long 48^3 stage straight after
 # 16^3 (a short finer stage ends below where it started: upsampling first costs mask
-# agreement), whose first two thirds march the grid as it is where the masks are compact;
-# best: default with twice the rays per step (docs/fit.md, presets).
+# agreement), marched as the grid is where the masks are compact; best: default with
+# twice the rays per step (docs/fit.md, presets).
 _DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(48, 1.0, 600, 0.2))
 _COMPACT_STAGES = (Stage(16, 3.0, 150, 0.3, supersample=1),
-                   Stage(48, 1.0, 400, 0.2, supersample=1), Stage(48, 1.0, 200, 0.15))
+                   Stage(48, 1.0, 400, 0.2, supersample=1),
+                   Stage(48, 1.0, 200, 0.15, supersample=1))
 PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(min_image_size=48),
                        stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),
