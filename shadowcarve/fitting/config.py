@@ -104,6 +104,12 @@ class OptimConfig:
     init_opacity: float = field(default=0.9, metadata=_range(0.0, 0.999))
     """Opacity per voxel of the initial density inside the carved hull, when the fit
     starts from it (``start``)."""
+    mask_loss: str = field(default="squared",
+                           metadata=_range(choices=("squared", "absolute", "cross_entropy")))
+    """Per-ray mask error: ``squared`` ``(s - t)^2``, ``absolute`` ``|s - t|``, or ``cross_entropy``
+    ``-t log s - (1 - t) log(1 - s)`` (the predicted shadow ``s`` squeezed into
+    ``[eps, 1 - eps]``, ``trainer.CROSS_ENTROPY_EPS``), whose gradient through a light path's
+    optical depth does not vanish where the prediction is confidently wrong."""
     start: str = field(default="auto", metadata=_range(choices=("auto", "hull", "empty")))
     """``hull``: start opaque inside the carved hull and let the masks remove what they
     contradict; ``empty``: start from empty space and let the masks add what they need;
@@ -116,7 +122,7 @@ class OptimConfig:
 
 @dataclass(frozen=True)
 class RegConfig:
-    """Regularisers, each weighted against the mean squared mask error."""
+    """Regularisers, each weighted against the mean mask error (``optim.mask_loss``)."""
 
     tv: float = field(default=1e-3, metadata=_range(0.0))
     """Total variation of the raw grid (smoothness), each axis's differences weighted by
@@ -310,12 +316,16 @@ class FitConfig:
 
 # quick: a short 32^3 finish on 48 px images; default: a long 48^3 stage straight after
 # 16^3 (a short finer stage ends below where it started: upsampling first costs mask
-# agreement), marched as the grid is where the masks are compact; best: default with
-# twice the rays per step (docs/fit.md, presets).
+# agreement); where the masks are compact, marched as the grid is and refined in steps
+# of at most 1.5x per axis, the target's blur shrinking with the voxel (sigma * res =
+# 48), which the validation suite prefers; best: default with twice the rays per step
+# (docs/fit.md, presets).
 _DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(48, 1.0, 600, 0.2))
 _COMPACT_STAGES = (Stage(16, 3.0, 150, 0.3, supersample=1),
-                   Stage(48, 1.0, 400, 0.2, supersample=1),
-                   Stage(48, 1.0, 200, 0.15, supersample=1))
+                   Stage(24, 2.0, 150, 0.25, supersample=1),
+                   Stage(32, 1.5, 150, 0.2, supersample=1),
+                   Stage(48, 1.0, 300, 0.2, supersample=1),
+                   Stage(48, 1.0, 150, 0.15, supersample=1))
 PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(min_image_size=48),
                        stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),

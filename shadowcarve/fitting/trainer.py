@@ -59,6 +59,22 @@ SPARSE_MIN_RES = 192
 SPARSE_MAX_SHARE = 0.6
 
 
+#: ``optim.mask_loss = "cross_entropy"`` squeezes the predicted shadow into [eps, 1 - eps].
+CROSS_ENTROPY_EPS = 1e-3
+
+
+def mask_error(shadow, target, kind: str):
+    """Per-ray mask error of predicted shadows ``shadow`` against ``target`` (both
+    mi.Float, one per ray): ``optim.mask_loss``."""
+    if kind == "squared":
+        return dr.square(shadow - target)
+    if kind == "absolute":
+        return dr.abs(shadow - target)
+    # Squeezed, not clipped: a clip would cut the gradient where the error is largest.
+    s = dr.fma(shadow, 1.0 - 2.0 * CROSS_ENTROPY_EPS, CROSS_ENTROPY_EPS)
+    return -(target * dr.log(s) + (1.0 - target) * dr.log(1.0 - s))
+
+
 def sparse_pays(mode: str, res: int, share: float) -> bool:
     """Whether a step on ``res`` marched nodes per axis with ``share`` of its cells
     occupied takes the sparse path (``model.sparse``)."""
@@ -362,7 +378,7 @@ class Trainer:
         def ray_mean(x):
             return dr.mean(x if weight is None else weight * x)
 
-        mask_loss = ray_mean(dr.square(pred.shadow - target))
+        mask_loss = ray_mean(mask_error(pred.shadow, target, self.cfg.optim.mask_loss))
         # Not `loss += ...`: that would change mask_loss too (the same Dr.Jit array).
         loss = mask_loss
         reg = self.cfg.reg
