@@ -77,20 +77,23 @@ def final(res: int):
 def stage_count(n: int):
     """A change of schedule to one of 1, 3 or 4 grid resolutions that ends like it.
 
-    1: the first stage's steps go to the next stage (the first at the last resolution
-    takes them all); 3: a 32^3 stage of 200 steps (the older three-stage schedule's
-    middle one) between the first stage and the next, which gives up those steps; 4: the
-    three with an 8^3 stage of 100 steps in front. The total of steps stays the same for
-    1 and 3.
+    The stages at the schedule's last resolution stay; the steps of those before them go
+    to the first of them (1), or the first stage stays, a 32^3 stage of 200 steps (the
+    older three-stage schedule's middle one) follows it, and the first stage at the last
+    resolution gives up those steps (3); 4: the three with an 8^3 stage of 100 steps in
+    front. The total of steps stays the same for 1 and 3.
     """
     def change(spec: list[dict]) -> list[dict]:
-        first, rest = spec[0], [dict(s) for s in spec[1:]]
-        if n == 1:
-            rest[0]["iterations"] += first["iterations"]
-            return rest
+        last = spec[-1]["resolution"]
+        head = [s for s in spec if s["resolution"] != last]
+        tail = [dict(s) for s in spec if s["resolution"] == last]
+        if n == 1 or not head:
+            tail[0]["iterations"] += sum(s["iterations"] for s in head)
+            return tail
+        first = head[0]
         middle = dict(first, resolution=32, sigma_px=1.5, iterations=200, lr=0.2)
-        rest[0]["iterations"] -= middle["iterations"]
-        three = [first, middle, *rest]
+        tail[0]["iterations"] += sum(s["iterations"] for s in head[1:]) - middle["iterations"]
+        three = [first, middle, *tail]
         return three if n == 3 else [dict(first, resolution=8, sigma_px=4.0, iterations=100,
                                           lr=0.3)] + three
     return change
