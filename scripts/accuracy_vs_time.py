@@ -36,19 +36,20 @@ from shadowcarve.fitting.config import PRESETS, resolve, to_dict
 from shadowcarve.sweep import add_ray_argument, fit_in_process, run_jobs
 
 
-def schedule(preset: str, compact: bool = False) -> list[dict]:
-    """A preset's ``stages`` (or ``compact_stages``) as ``[[stages]]`` tables."""
-    cfg = PRESETS[preset]
-    return [dict(s.__dict__) for s in (cfg.compact_stages if compact else cfg.stages)]
+def schedule(preset: str, which: str = "stages") -> list[dict]:
+    """A preset's ``stages`` (or ``compact_stages``, ``several_lights_stages``) as
+    ``[[stages]]`` tables."""
+    return [dict(s.__dict__) for s in getattr(PRESETS[preset], which)]
 
 
 def both(change) -> dict:
-    """Overrides that apply ``change`` (a schedule to a schedule) to the default's
-    ``stages`` and to its ``compact_stages`` alike, so a knob's row changes the same
-    thing whichever schedule the scene's masks pick (``config.schedule_for``)."""
-    out = {"stages": change(schedule("default"))}
-    compact = schedule("default", compact=True)
-    out["compact_stages"] = change(compact) if compact else []
+    """Overrides that apply ``change`` (a schedule to a schedule) to each of the default's
+    schedules alike, so a knob's row changes the same thing whichever schedule the scene
+    runs (``config.schedule_for``, ``several_lights_stages``)."""
+    out = {}
+    for which in ("stages", "compact_stages", "several_lights_stages"):
+        spec = schedule("default", which)
+        out[which] = change(spec) if spec else []
     return out
 
 
@@ -139,7 +140,10 @@ def small_sweep(lights: int = 1) -> list[tuple[str, str, dict]]:
         # The preset already has the several-light values: try the one-light ones instead.
         from shadowcarve.fitting.config import PRESETS, difference, resolve
 
-        one_light = difference(PRESETS["default"], resolve("default", lights=lights))
+        # (the schedule is not among them: the `stages` rows change it)
+        one_light = {key: value for key, value in
+                     difference(PRESETS["default"], resolve("default", lights=lights)).items()
+                     if "." in key}
         knobs = {key.split(".")[-1] for key in one_light}
         runs = [r for r in runs if r[0] not in knobs]
         for key, value in one_light.items():

@@ -118,9 +118,12 @@ def cmd_fit(args: argparse.Namespace) -> int:
             print(f"note: fitting the camera's depth map (method = {cfg.method!r}; "
                   "docs/fit.md)", file=sys.stderr)
         if changes and "fit" in methods:
+            shown = {k: (" → ".join(f"{st['resolution']}³" for st in v) if k == "stages" else v)
+                     for k, v in changes.items()}
             print(f"note: the dataset has {lights} lights, so preset {preset!r} fits with "
-                  + ", ".join(f"{k} = {v}" for k, v in changes.items())
-                  + " (fitting.config.SEVERAL_LIGHTS; --config overrides it)", file=sys.stderr)
+                  + ", ".join(f"{k} = {v}" for k, v in shown.items())
+                  + " (fitting.config.SEVERAL_LIGHTS, several_lights_stages; --config overrides "
+                  "them)", file=sys.stderr)
     from .api import _fresh_run_dir
 
     out = Path(args.out) if args.out else _fresh_run_dir(Path(args.input))

@@ -208,12 +208,16 @@ def test_presets_for_several_lights(tmp_path):
     assert (several.data.min_image_size, several.reg.area_step, several.model.supersample) == \
         (96, 0.0, 1)
     assert one.data.image_size == several.data.image_size == 0  # chosen from the masks
-    assert several.stages == one.stages
+    # One light climbs to 48³; several lights run their own schedule (a long 48³ stage).
+    assert several.stages == PRESETS["default"].several_lights_stages != one.stages
+    assert [st.resolution for st in one.stages] == [16, 24, 32, 48]
     quick, quick8 = resolve("quick"), resolve("quick", lights=8)
     assert (quick.data.min_image_size, quick8.data.min_image_size, quick8.model.supersample) == \
         (48, 96, 1)
-    assert difference(several, one) == {"data.min_image_size": 96, "reg.area_step": 0.0,
-                                        "model.supersample": 1, "optim.shadow_tiles": 0.5}
+    changes = difference(several, one)
+    assert changes.pop("stages") == [dict(st.__dict__) for st in several.stages]
+    assert changes == {"data.min_image_size": 96, "reg.area_step": 0.0,
+                       "model.supersample": 1, "optim.shadow_tiles": 0.5}
     assert one.model.shadow_bias_max_voxels == several.model.shadow_bias_max_voxels == 12.0
     assert one.optim.shadow_tiles == 0.0
     assert quick8.stages == quick.stages and quick8.carve == quick.carve
@@ -221,6 +225,9 @@ def test_presets_for_several_lights(tmp_path):
     toml.write_text("[data]\nimage_size = 64\n")  # the file still beats the preset
     cfg = resolve("best", toml, lights=2)
     assert (cfg.data.image_size, cfg.reg.area_step) == (64, 0.0)
+    toml.write_text("[[stages]]\nresolution = 8\nsigma_px = 1.0\niterations = 2\nlr = 0.2\n")
+    own = resolve("default", toml, lights=8)  # a schedule of one's own wins with any lights
+    assert [st.resolution for st in own.stages] == [8] and own.several_lights_stages == ()
 
 
 def test_cli_says_when_the_preset_is_for_several_lights(tiny, tmp_path, capsys):

@@ -309,18 +309,24 @@ class FitConfig:
     would lose) and it marches some stage coarser than ``model.supersample``
     (:func:`schedule_for`); empty: always ``stages``. Setting ``stages`` in a config file
     drops it unless the file sets it too."""
+    several_lights_stages: tuple[Stage, ...] = ()
+    """The schedule run instead of ``stages`` when the dataset has several lights
+    (:func:`resolve`); empty: ``stages``. Setting ``stages`` in a config file drops it
+    unless the file sets it too."""
     eval_every: int = field(default=0, metadata=_range(0))
     """Also evaluate every n steps within a stage (anytime curves); 0: only at the end of
     each stage. Evaluation time is not counted in the recorded training time."""
 
 
-# quick: a short 32^3 finish on 48 px images; default: a long 48^3 stage straight after
-# 16^3 (a short finer stage ends below where it started: upsampling first costs mask
-# agreement); where the masks are compact, marched as the grid is and refined in steps
-# of at most 1.5x per axis, the target's blur shrinking with the voxel (sigma * res =
-# 48), which the validation suite prefers; best: default with twice the rays per step
-# (docs/fit.md, presets).
+# quick: a short 32^3 finish on 48 px images; default: refined in steps of at most 1.5x
+# per axis, the target's blur shrinking with the voxel (sigma * res = 48), where the masks
+# are compact marched as the grid is, which the validation suite prefers with one light;
+# with several lights a long 48^3 stage straight after 16^3 (a short finer stage ends
+# below where it started: upsampling first costs mask agreement); best: that schedule
+# with twice the rays per step (docs/fit.md, presets).
 _DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(48, 1.0, 600, 0.2))
+_CLIMB_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(24, 2.0, 150, 0.25),
+                 Stage(32, 1.5, 150, 0.2), Stage(48, 1.0, 450, 0.2))
 _COMPACT_STAGES = (Stage(16, 3.0, 150, 0.3, supersample=1),
                    Stage(24, 2.0, 150, 0.25, supersample=1),
                    Stage(32, 1.5, 150, 0.2, supersample=1),
@@ -329,7 +335,8 @@ _COMPACT_STAGES = (Stage(16, 3.0, 150, 0.3, supersample=1),
 PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(min_image_size=48),
                        stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),
-    "default": FitConfig(stages=_DEFAULT_STAGES, compact_stages=_COMPACT_STAGES),
+    "default": FitConfig(stages=_CLIMB_STAGES, compact_stages=_COMPACT_STAGES,
+                         several_lights_stages=_DEFAULT_STAGES),
     "best": FitConfig(optim=OptimConfig(rays_per_batch=16384), stages=_DEFAULT_STAGES),
 }
 
@@ -465,8 +472,9 @@ def _check_bounds(name: str, value):
 def merge(base: FitConfig, overrides: dict, where: str) -> FitConfig:
     """``base`` with the (nested) keys of ``overrides`` replaced; checked."""
     merged = to_dict(base)
-    if "stages" in overrides and "compact_stages" not in overrides:
-        merged["compact_stages"] = []  # a schedule of one's own replaces both
+    for other in ("compact_stages", "several_lights_stages"):
+        if "stages" in overrides and other not in overrides:
+            merged[other] = []  # a schedule of one's own replaces every schedule
     for key, value in overrides.items():
         if isinstance(value, dict) and isinstance(merged.get(key), dict):
             merged[key] = {**merged[key], **value}
@@ -506,7 +514,8 @@ def save_toml(cfg: FitConfig, path) -> None:
 def resolve(preset: str, config_file=None, flags: dict | None = None,
             lights: int = 1) -> FitConfig:
     """The preset (with :data:`SEVERAL_LIGHTS` when the dataset has ``lights`` > 1), then
-    the TOML file, then the flags."""
+    the TOML file, then the flags; with several lights ``several_lights_stages``, where
+    set, is the schedule run."""
     if preset not in PRESETS:
         raise ShadowcarveError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
     cfg = PRESETS[preset]
@@ -516,4 +525,6 @@ def resolve(preset: str, config_file=None, flags: dict | None = None,
         cfg = merge(cfg, load_toml(config_file), str(config_file))
     if flags:
         cfg = merge(cfg, flags, "command line")
+    if lights > 1 and cfg.several_lights_stages:
+        cfg = dataclasses.replace(cfg, stages=cfg.several_lights_stages)
     return cfg
