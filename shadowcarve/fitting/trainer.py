@@ -70,6 +70,8 @@ def mask_error(shadow, target, kind: str):
         return dr.square(shadow - target)
     if kind == "absolute":
         return dr.abs(shadow - target)
+    if kind != "cross_entropy":
+        raise ValueError(f"unknown mask error {kind!r}")
     # Squeezed, not clipped: a clip would cut the gradient where the error is largest.
     s = dr.fma(shadow, 1.0 - 2.0 * CROSS_ENTROPY_EPS, CROSS_ENTROPY_EPS)
     return -(target * dr.log(s) + (1.0 - target) * dr.log(1.0 - s))
