@@ -230,6 +230,33 @@ def test_light_map_skips_empty_space_and_stops_where_opaque(name):
 
 
 
+def test_ragged_layouts_are_made_once_per_occupancy():
+    """A map built again on the same occupancy reuses its layouts; on another occupancy
+    it makes that one's, and reads what a fresh map reads."""
+    import mitsuba as mi
+
+    res = 24
+    z, y, x = np.meshgrid(*(np.arange(res),) * 3, indexing="ij")
+    balls = [(x - c) ** 2 + (y - 12) ** 2 + (z - 12) ** 2 <= 16 for c in (8, 15)]
+    model = ShadowModel([LIGHTS["point"]], [FLOOR], BOUNDS)
+    grid = DensityGrid(BOUNDS, res)
+    smap = model.shadow_map(0, grid)
+    points = grid.node_positions()
+    for ball in balls:
+        occ = Occupancy.from_nodes(ball)
+        sigma = mi.Float(np.where(ball, 50.0, 0.0).astype(np.float32).ravel())
+        first = smap.build(sigma, res, occ).layouts
+        again = smap.build(sigma, res, occ).layouts
+        assert all(a is b for a, b in zip(first, again))
+        fresh = ShadowModel([LIGHTS["point"]], [FLOOR], BOUNDS).shadow_map(0, grid)
+        fresh.build(sigma, res, occ)
+        for mine, theirs in zip(smap.layouts, fresh.layouts):
+            np.testing.assert_array_equal(np.asarray(mine.k_first), np.asarray(theirs.k_first))
+            np.testing.assert_array_equal(np.asarray(mine.k_stop), np.asarray(theirs.k_stop))
+        np.testing.assert_array_equal(np.asarray(smap.visibility(points)),
+                                      np.asarray(fresh.visibility(points)))
+
+
 def test_a_sparse_fit_is_the_dense_fit(tmp_path):
     """The whole fit on both paths: the same losses step for step and the same density,
     while the sparse one marched a part of the cells."""

@@ -74,27 +74,25 @@ def interpolate(corners, frac):
     return dr.lerp(dr.lerp(c00, c01, frac.y), dr.lerp(c10, c11, frac.y), frac.z)
 
 
-def _cell_coords(res: int, channels: int, occupancy=None):
-    """Per packed entry: the node it copies, its channel, and whether it is a real cell
-    (False for a sparse copy's empty and solid slots)."""
+def _corner_nodes(res: int, occupancy=None):
+    """Per packed slot: the 8 nodes its corners copy (CORNERS order) and whether it is a
+    real cell (False for a sparse copy's empty and solid slots)."""
     import mitsuba as mi
 
     cells = cells_per_axis(res)
     slots = cells**3 if occupancy is None else occupancy.slots
-    idx = dr.arange(mi.UInt32, slots * 8 * channels)
-    channel = idx % channels
-    corner = (idx // channels) % 8
-    slot = idx // (8 * channels)
+    slot = dr.arange(mi.UInt32, slots)
     if occupancy is not None:  # slot s holds occupied cell cells[s - FIRST_SLOT]
         real = slot >= FIRST_SLOT
         cell = dr.gather(mi.UInt32, occupancy.cells, slot - FIRST_SLOT, real)
     else:
         cell, real = slot, mi.Bool(True)
     i, j, k = cell % cells, (cell // cells) % cells, cell // (cells * cells)
-    dz, dy, dx = corner // 4, (corner // 2) % 2, corner % 2
     top = res - 1
-    node = (dr.minimum(k + dz, top) * res + dr.minimum(j + dy, top)) * res + dr.minimum(i + dx, top)
-    return node, channel, real
+    x = [i, dr.minimum(i + 1, top)]
+    y = [j * res, dr.minimum(j + 1, top) * res]
+    z = [k * (res * res), dr.minimum(k + 1, top) * (res * res)]
+    return [z[dz] + y[dy] + x[dx] for dz, dy, dx in CORNERS], slot, real
 
 
 def pack(nodes: list, res: int, occupancy=None):
@@ -118,14 +116,17 @@ def pack(nodes: list, res: int, occupancy=None):
     """
     import mitsuba as mi
 
-    node, channel, real = _cell_coords(res, len(nodes), occupancy)
-    out = dr.gather(mi.Float, nodes[0], node, real)
-    for c in range(1, len(nodes)):
-        out = dr.select(channel == c, dr.gather(mi.Float, nodes[c], node, real), out)
+    # One lane per cell, its 8 * channels values written as one packet: the node indices
+    # are worked out once per cell, not once per packed float.
+    corner_nodes, slot, real = _corner_nodes(res, occupancy)
+    values = [dr.gather(mi.Float, grid, node, real) for node in corner_nodes for grid in nodes]
     if occupancy is not None and occupancy.n_solid:
-        solid = (dr.arange(mi.UInt32, dr.width(out)) // (8 * len(nodes)) == SOLID_SLOT) & \
-            (channel == 0)
-        out = dr.select(solid, opaque_float(occupancy.solid_sigma), out)
+        solid = slot == SOLID_SLOT
+        for corner in range(8):
+            values[corner * len(nodes)] = dr.select(
+                solid, opaque_float(occupancy.solid_sigma), values[corner * len(nodes)])
+    out = dr.empty(mi.Float, dr.width(slot) * 8 * len(nodes))
+    dr.scatter(out, mi.ArrayXf(values), slot)
     return out
 
 

@@ -371,6 +371,23 @@ class DeepShadowMap:
         self.layouts: list = []
         """Per view, the ragged map's :class:`RaggedLayout`, or None for a dense map."""
         self._readers: list = []
+        self._ragged: tuple = (None, [])  # (occupancy, its layouts per view)
+
+    def ragged_layouts(self, grid_res: int, occupancy) -> list:
+        """Per view, the :class:`RaggedLayout` of its rays' slices that can meet
+        ``occupancy``'s cells. It depends on the occupancy and the views only, so it is
+        made once per occupancy (which a fit rebuilds every few dozen steps), not at every
+        :meth:`build`: each making marches every light ray over the bricks and waits for
+        the stored size."""
+        if self._ragged[0] is not occupancy:
+            self._ragged = (None, [])  # the old occupancy's memory goes first
+            voxel = float(np.min(np.asarray(self.bounds.hi) - np.asarray(self.bounds.lo))) \
+                / grid_res
+            layouts = [RaggedLayout.from_ranges(
+                *occupied_range(rays, view, grid_res, occupancy, voxel), stored_slices(view),
+                BLOCK) for view, rays in zip(self.views, self.rays)]
+            self._ragged = (occupancy, layouts)
+        return self._ragged[1]
 
     def build(self, sigma, grid_res: int, occupancy=None) -> "DeepShadowMap":
         """March every view through ``sigma`` (differentiable) and make its lookups; with
@@ -378,21 +395,20 @@ class DeepShadowMap:
         import mitsuba as mi
 
         self.tau, self.layouts, self._readers = [], [], []
+        layouts = [None] * len(self.views) if occupancy is None else \
+            self.ragged_layouts(grid_res, occupancy)
         packed = pack([dr.detach(sigma)], grid_res, occupancy)  # shared by the views
-        voxel = float(np.min(np.asarray(self.bounds.hi) - np.asarray(self.bounds.lo))) / grid_res
-        for view, rays in zip(self.views, self.rays):
+        for view, rays, layout in zip(self.views, self.rays, layouts):
             stored = stored_slices(view)
-            layout = None if occupancy is None else RaggedLayout.from_ranges(
-                *occupied_range(rays, view, grid_res, occupancy, voxel), stored, BLOCK)
             tau = dr.custom(LightMarch, sigma, rays, view, grid_res, occupancy, layout, packed)
             if layout is None:
                 tensor = mi.TensorXf(tau, shape=(view.res, view.res, stored, 1))
                 texture = mi.Texture3f(tensor, filter_mode=dr.FilterMode.Linear,
                                        wrap_mode=dr.WrapMode.Clamp)
-                self._readers.append(lambda c, t=texture: t.eval(c)[0])
+                self._readers.append(lambda c, own, t=texture: t.eval(c, own)[0])
             else:
-                self._readers.append(lambda c, lay=layout, t=tau, n=view.res, s=stored:
-                                     lookup(lay, t, c, n, s))
+                self._readers.append(lambda c, own, lay=layout, t=tau, n=view.res, s=stored:
+                                     lookup(lay, t, c, n, s, own))
             self.tau.append(tau)
             self.layouts.append(layout)
         return self
@@ -450,7 +466,9 @@ class DeepShadowMap:
         tau = dr.zeros(mi.Float, dr.width(x))
         for view, read in zip(self.views, self._readers):
             coords, own, _ = self.coordinates(view, x, bias)
-            tau += dr.select(own, read(coords), 0.0)
+            # Masked reads: a point loads (and its adjoint scatters) only in the view
+            # that owns it.
+            tau += dr.select(own, read(coords, own), 0.0)
         return tau
 
     def visibility(self, x, bias=0.0):

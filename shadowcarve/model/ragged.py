@@ -64,17 +64,18 @@ class RaggedLayout:
         """Index of each ray's last value."""
         return opaque_uint(self.blocks * self.block) + ray
 
-    def value(self, data, ray, j):
-        """The dense map's entry ``(ray, j)`` (mi.UInt32 each) read from ``data``."""
+    def value(self, data, ray, j, active=True):
+        """The dense map's entry ``(ray, j)`` (mi.UInt32 each) read from ``data``; 0
+        where ``active`` is False (nothing is loaded there, and no gradient is added)."""
         import mitsuba as mi
 
         b = self.block
-        kf = dr.gather(mi.UInt32, self.k_first, ray) * b
-        ks = dr.gather(mi.UInt32, self.k_stop, ray) * b
-        start = dr.gather(mi.UInt32, self.base, ray) * b
+        kf = dr.gather(mi.UInt32, self.k_first, ray, active) * b
+        ks = dr.gather(mi.UInt32, self.k_stop, ray, active) * b
+        start = dr.gather(mi.UInt32, self.base, ray, active) * b
         stored_here = (j >= kf) & (j < ks)
         index = dr.select(stored_here, start + j - kf, self.last_index(ray))
-        return dr.gather(mi.Float, data, index, active=j >= kf)
+        return dr.gather(mi.Float, data, index, active=active & (j >= kf))
 
     def dense(self, data, stored: int):
         """The whole dense map, ``n_rays * stored`` entries (ray-major); differentiable."""
@@ -84,7 +85,7 @@ class RaggedLayout:
         return self.value(data, i // stored, i % stored)
 
 
-def lookup(layout: RaggedLayout, data, coords, res: int, stored: int):
+def lookup(layout: RaggedLayout, data, coords, res: int, stored: int, active=True):
     """Trilinear lookup of a ragged map at texture coordinates, as ``mi.Texture3f`` with
     linear filtering and clamped indices reads the dense map of shape
     ``(res, res, stored)`` ([v, u, slice]).
@@ -93,6 +94,9 @@ def lookup(layout: RaggedLayout, data, coords, res: int, stored: int):
     ----------
     coords : mi.Point3f
         (slice, u, v) in [0, 1] texture units.
+    active : mi.Bool or bool
+        Where to read; elsewhere the result is 0 and nothing is loaded (a point that
+        another view owns costs no memory traffic, forward or adjoint).
 
     Returns
     -------
@@ -118,6 +122,7 @@ def lookup(layout: RaggedLayout, data, coords, res: int, stored: int):
     for v, wv in ((v0, wv0), (v1, wv1)):
         for u, wu in ((u0, wu0), (u1, wu1)):
             ray = dr.fma(v, side, u)
-            pair = wj0 * layout.value(data, ray, j0) + wj1 * layout.value(data, ray, j1)
+            pair = wj0 * layout.value(data, ray, j0, active) + \
+                wj1 * layout.value(data, ray, j1, active)
             out = dr.fma(wv * wu, pair, out)
     return out
