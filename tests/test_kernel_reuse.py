@@ -73,3 +73,49 @@ def test_a_second_light_and_a_second_batch_compile_nothing():
     step(0)  # compiles (or loads) the kernels
     assert compiled_kernels(lambda: step(0)) == 0
     assert compiled_kernels(lambda: step(1)) == 0
+
+
+def launched_kernels(run) -> list:
+    """The hashes of the kernels ``run()`` launched, in order."""
+    dr.sync_thread()
+    dr.kernel_history()  # clears it
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        run()
+        dr.sync_thread()
+        history = dr.kernel_history()
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    return [e["hash"] for e in history if e.get("type") == dr.KernelType.JIT]
+
+
+def test_a_rebuilt_occupancy_of_another_size_runs_the_same_kernels():
+    """A fit rebuilds its occupancy every few dozen steps with a few cells more or less:
+    the sparse step's kernels (whose per-thread gradient copies are offset by their
+    array's size) must stay the same, not compile anew at each rebuild."""
+    import mitsuba as mi
+
+    from shadowcarve.model.occupancy import Occupancy
+
+    res = 24
+    z, y, x = np.meshgrid(*(np.arange(res),) * 3, indexing="ij")
+    ball = (x - 12) ** 2 + (y - 12) ** 2 + (z - 12) ** 2 <= 40
+    grown = ball.copy()
+    grown[12, 12, 19] = True  # one node more, next to the ball: 4 cells more
+    masks = [ball, grown]
+    occupancies = [Occupancy.from_nodes(m) for m in masks]
+    assert occupancies[0].slots < occupancies[1].slots
+    grid = DensityGrid(BOUNDS, res, DensityGrid(BOUNDS, res).activation
+                       .raw_for(np.where(masks[0], 30.0, 1e-6)).astype(np.float32))
+    model = ShadowModel(LIGHTS[:1], [FLOOR], BOUNDS)
+    origin, direction, _, _ = camera_rays(res=16)
+
+    def step(occupancy):
+        dr.enable_grad(grid.raw)
+        pred = model.predict(grid, grid.sigma(), 0, origin, direction, 0.5, occupancy)
+        dr.backward(dr.sum(dr.square(pred.shadow - 0.5)))
+        dr.eval(dr.grad(grid.raw))
+        grid.raw = mi.Float(dr.detach(grid.raw))
+
+    first, second = (launched_kernels(lambda o=o: step(o)) for o in occupancies)
+    assert first == second

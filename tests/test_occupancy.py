@@ -11,6 +11,7 @@ import pytest
 from shadowcarve.model import reference
 from shadowcarve.model.cells import FIRST_SLOT, SOLID_SLOT, pack, unpack_gradient
 from shadowcarve.model.grid import DensityGrid
+from shadowcarve.model.jit import padded_size
 from shadowcarve.model.march import march
 from shadowcarve.model.occupancy import BRICK, Occupancy
 from shadowcarve.model.shadow import ShadowConfig, ShadowModel
@@ -47,18 +48,21 @@ def test_a_node_occupies_the_cells_it_is_a_corner_of():
 
 def test_sparse_pack_is_the_dense_pack_of_its_cells():
     """Slot s holds cell cells[s - FIRST_SLOT]'s corners exactly as the dense copy; the
-    empty and solid slots are zero without solid cells; and unpacking is pack's transpose."""
+    empty and solid slots are zero without solid cells, and so is the padding after the
+    last occupied cell; and unpacking is pack's transpose."""
     import mitsuba as mi
 
     res, rng = 5, np.random.default_rng(1)
     occ = Occupancy.from_nodes(blob(res))
+    assert occ.capacity == padded_size(occ.slots) > occ.slots  # the padding is exercised
     for channels in (1, 2):
         xs = [rng.random(res**3) for _ in range(channels)]
         fields = [mi.Float(x.astype(np.float32)) for x in xs]
-        sparse = np.asarray(pack(fields, res, occ)).reshape(occ.slots, -1)
+        sparse = np.asarray(pack(fields, res, occ)).reshape(occ.capacity, -1)
         dense = np.asarray(pack(fields, res)).reshape((res - 1) ** 3, -1)
         np.testing.assert_array_equal(sparse[:FIRST_SLOT], 0)
-        np.testing.assert_array_equal(sparse[FIRST_SLOT:], dense[np.asarray(occ.cells)])
+        np.testing.assert_array_equal(sparse[occ.slots:], 0)
+        np.testing.assert_array_equal(sparse[FIRST_SLOT:occ.slots], dense[np.asarray(occ.cells)])
         y = rng.random(sparse.size)
         back = unpack_gradient(mi.Float(y.astype(np.float32)), res, channels, occ)
         lhs = float(sparse.ravel().astype(np.float64) @ y)

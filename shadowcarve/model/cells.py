@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-from .jit import opaque_float
+from .jit import opaque_float, opaque_uint
 
 #: Corner offsets (dz, dy, dx) in packing order.
 CORNERS = tuple((dz, dy, dx) for dz in (0, 1) for dy in (0, 1) for dx in (0, 1))
@@ -76,14 +76,14 @@ def interpolate(corners, frac):
 
 def _corner_nodes(res: int, occupancy=None):
     """Per packed slot: the 8 nodes its corners copy (CORNERS order) and whether it is a
-    real cell (False for a sparse copy's empty and solid slots)."""
+    real cell (False for a sparse copy's empty and solid slots and its padding)."""
     import mitsuba as mi
 
     cells = cells_per_axis(res)
-    slots = cells**3 if occupancy is None else occupancy.slots
+    slots = cells**3 if occupancy is None else occupancy.capacity
     slot = dr.arange(mi.UInt32, slots)
     if occupancy is not None:  # slot s holds occupied cell cells[s - FIRST_SLOT]
-        real = slot >= FIRST_SLOT
+        real = (slot >= FIRST_SLOT) & (slot < opaque_uint(occupancy.slots))
         cell = dr.gather(mi.UInt32, occupancy.cells, slot - FIRST_SLOT, real)
     else:
         cell, real = slot, mi.Bool(True)
@@ -105,14 +105,15 @@ def pack(nodes: list, res: int, occupancy=None):
         per corner (``channels`` floats per corner).
     occupancy : Occupancy, optional
         Pack only its occupied cells, after an all-zero slot 0 and the solid slot 1, whose
-        first field is ``occupancy.solid_sigma`` and the others zero (see
+        first field is ``occupancy.solid_sigma`` and the others zero, and before all-zero
+        padding up to ``occupancy.capacity`` slots (see
         :mod:`shadowcarve.model.occupancy`); every cell by default.
 
     Returns
     -------
     mi.Float
         Size ``slots * 8 * len(nodes)``, with ``slots`` the cells (``cells**3``) or the
-        occupancy's slots.
+        occupancy's capacity.
     """
     import mitsuba as mi
 

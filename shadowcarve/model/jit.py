@@ -6,6 +6,12 @@ light and from run to run (Dr.Jit's kernel cache, ``~/.drjit``, keys on the sour
 
 - **Python numbers are kernel literals.** ``point3``/``vector3`` make opaque values
   (loaded from memory), so a light's position or a box's corner is not in the source.
+- **Some array sizes are in the source.** A scatter-add into per-thread copies
+  (``ReduceMode.Expand``, which Dr.Jit's AD also picks for the adjoint of a gather from
+  a small array) offsets each thread's copy by the array's size, a literal. Arrays whose
+  size follows the data (the sparse path's packed cells, its ragged light maps) are
+  allocated at :func:`padded_size`, so that an occupancy rebuilt during a fit mostly
+  lands on a size it already compiled for.
 - **NumPy memory is used in place, and its alignment is in the source.** Dr.Jit maps
   a NumPy array instead of copying it and emits aligned or unaligned packet loads
   depending on where that memory lies, which differs between allocations. The
@@ -21,6 +27,16 @@ import numpy as np
 #: Byte boundary of the NumPy buffers given to Dr.Jit (a cache line, and the widest
 #: packet load: 16 floats).
 ALIGNMENT = 64
+
+
+def padded_size(n: int) -> int:
+    """The least ``m * 2**k >= n`` with ``8 <= m < 16`` (``n`` itself below 16): at most
+    12.5 % more than ``n``, and one of few values over any range of sizes."""
+    n = int(n)
+    if n < 16:
+        return n
+    shift = n.bit_length() - 4
+    return -(-n >> shift) << shift
 
 
 def aligned(values, dtype) -> np.ndarray:

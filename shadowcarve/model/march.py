@@ -180,7 +180,7 @@ class CameraMarch(dr.CustomOp):
         lane = dr.arange(mi.UInt32, seg.width())
         const = -g_depth * depth - g_vis * visible - g_trans * trans
         occupancy = self.occupancy
-        slots = cells_per_axis(res) ** 3 if occupancy is None else occupancy.slots
+        slots = cells_per_axis(res) ** 3 if occupancy is None else occupancy.capacity
         grad = dr.zeros(mi.Float, slots * 8 * channels)
         n_blocks = opaque_uint(blocks)
 

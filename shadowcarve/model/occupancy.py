@@ -23,7 +23,7 @@ import numpy as np
 from scipy import ndimage
 
 from .cells import CORNERS, EMPTY_SLOT, FIRST_SLOT, SOLID_SLOT, cells_per_axis
-from .jit import float_array, uint_array
+from .jit import float_array, padded_size, uint_array
 
 #: Cells per side of a brick, the unit in which rays find where occupied space begins
 #: and ends along them (:func:`occupied_samples`).
@@ -64,6 +64,14 @@ class Occupancy:
     def slots(self) -> int:
         """Cells in a packed copy: the occupied ones, the empty one and the solid one."""
         return self.n_cells + FIRST_SLOT
+
+    @property
+    def capacity(self) -> int:
+        """Slots a packed copy allocates: :attr:`slots` rounded up by
+        :func:`~shadowcarve.model.jit.padded_size` (the last ones all zero and read by no
+        cell), so that the kernels that scatter into it compile again only when a rebuilt
+        occupancy's size crosses to another of those few values."""
+        return padded_size(self.slots)
 
     @property
     def share(self) -> float:

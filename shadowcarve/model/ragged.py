@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import drjit as dr
 
-from .jit import opaque_float, opaque_uint
+from .jit import opaque_float, opaque_uint, padded_size
 
 
 @dataclass
@@ -44,8 +44,10 @@ class RaggedLayout:
     @property
     def size(self) -> int:
         """Floats in the ragged array: the stored blocks and one last value per ray, padded
-        to whole blocks (a block is written as one packet)."""
-        return (self.blocks + -(-self.n_rays // self.block)) * self.block
+        to whole blocks (a block is written as one packet), then to
+        :func:`~shadowcarve.model.jit.padded_size` (the adjoint of the lookups scatters
+        into per-thread copies whose size is a kernel literal)."""
+        return padded_size((self.blocks + -(-self.n_rays // self.block)) * self.block)
 
     @classmethod
     def from_ranges(cls, first, stop, stored: int, block: int) -> "RaggedLayout":
