@@ -25,17 +25,22 @@ LIGHTS = [Light(type="point", position=(0.1, 2.0, 0.2)),
           Light(type="point", position=(0.3, 1.4, 0.2))]
 
 
-def compiled_kernels(run) -> int:
-    """Kernels that ``run()`` had to compile (not found in Dr.Jit's kernel cache)."""
+def history_of(run) -> list:
+    """Dr.Jit's kernel history of ``run()`` alone."""
     dr.sync_thread()
     dr.kernel_history()  # clears it
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     try:
         run()
         dr.sync_thread()
-        history = dr.kernel_history()
+        return dr.kernel_history()
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
+
+
+def compiled_kernels(run) -> int:
+    """Kernels that ``run()`` had to compile (not found in Dr.Jit's kernel cache)."""
+    history = history_of(run)
     return sum(1 for e in history if "cache_hit" in e and not e["cache_hit"]
                and not e.get("cache_disk", False))
 
@@ -77,16 +82,7 @@ def test_a_second_light_and_a_second_batch_compile_nothing():
 
 def launched_kernels(run) -> list:
     """The hashes of the kernels ``run()`` launched, in order."""
-    dr.sync_thread()
-    dr.kernel_history()  # clears it
-    dr.set_flag(dr.JitFlag.KernelHistory, True)
-    try:
-        run()
-        dr.sync_thread()
-        history = dr.kernel_history()
-    finally:
-        dr.set_flag(dr.JitFlag.KernelHistory, False)
-    return [e["hash"] for e in history if e.get("type") == dr.KernelType.JIT]
+    return [e["hash"] for e in history_of(run) if e.get("type") == dr.KernelType.JIT]
 
 
 def test_a_rebuilt_occupancy_of_another_size_runs_the_same_kernels():
