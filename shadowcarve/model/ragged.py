@@ -37,6 +37,9 @@ class RaggedLayout:
     """mi.UInt32, one per ray: where its blocks start in the array, in blocks."""
     blocks: int
     """Stored blocks over all rays."""
+    rows: object
+    """mi.UInt32, four per ray: ``k_first``, ``k_stop``, ``base`` and 0, so that a lookup
+    reads a ray's three as one packet."""
     n_rays: int
     block: int
     """Slices per block."""
@@ -53,13 +56,18 @@ class RaggedLayout:
     def from_ranges(cls, first, stop, stored: int, block: int) -> "RaggedLayout":
         """The layout that keeps slices ``[first, stop)`` of each ray (mi.UInt32 each),
         widened to whole blocks, of a map storing ``stored`` slices per ray."""
+        import mitsuba as mi
+
         k_first = first // block
         k_stop = dr.maximum(dr.minimum((stop + block - 1) // block, stored // block), k_first)
         count = k_stop - k_first
         base = dr.prefix_sum(count)  # exclusive
-        dr.eval(k_first, k_stop, base)
+        rows = dr.zeros(mi.UInt32, 4 * dr.width(first))
+        dr.scatter(rows, mi.ArrayXu([k_first, k_stop, base, dr.zeros(mi.UInt32, dr.width(first))]),
+                   dr.arange(mi.UInt32, dr.width(first)))
+        dr.eval(k_first, k_stop, base, rows)
         return cls(k_first=k_first, k_stop=k_stop, base=base,
-                   blocks=int(dr.sum(count)[0]) if dr.width(count) else 0,
+                   blocks=int(dr.sum(count)[0]) if dr.width(count) else 0, rows=rows,
                    n_rays=dr.width(first), block=block)
 
     def last_index(self, ray):
@@ -72,9 +80,8 @@ class RaggedLayout:
         import mitsuba as mi
 
         b = self.block
-        kf = dr.gather(mi.UInt32, self.k_first, ray, active) * b
-        ks = dr.gather(mi.UInt32, self.k_stop, ray, active) * b
-        start = dr.gather(mi.UInt32, self.base, ray, active) * b
+        row = dr.gather(mi.ArrayXu, self.rows, ray, active, shape=(4, dr.width(ray)))
+        kf, ks, start = row[0] * b, row[1] * b, row[2] * b
         stored_here = (j >= kf) & (j < ks)
         index = dr.select(stored_here, start + j - kf, self.last_index(ray))
         return dr.gather(mi.Float, data, index, active=active & (j >= kf))
