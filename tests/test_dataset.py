@@ -117,3 +117,14 @@ def test_missing_and_malformed(tmp_path):
     (tmp_path / "transforms.json").write_text("{not json")
     with pytest.raises(DatasetError, match="invalid JSON"):
         load_dataset(tmp_path)
+
+
+@pytest.mark.parametrize("kind", ["1-bit", "16-bit"])
+def test_masks_of_other_bit_depths_read_as_8_bit_ones(copy, kind):
+    """A mask saved as a 1-bit or a 16-bit PNG loads as the same mask as the 8-bit one."""
+    ds = load_dataset(copy)
+    path = copy / ds.frames[3].shadow_mask_path
+    mask = ds.mask(3)
+    assert mask.any() and not mask.all()
+    Image.fromarray(mask if kind == "1-bit" else mask.astype(np.uint16) * 65535).save(path)
+    assert np.array_equal(load_dataset(copy).mask(3), mask)

@@ -78,3 +78,30 @@ def test_normals_of_a_tilted_plane():
     n = normals_from_depth(z, intr)
     expected = np.array([-0.5, 0.0, 1.0]) / np.linalg.norm([-0.5, 0.0, 1.0])
     assert np.allclose(n[5:-5, 5:-5], expected, atol=1e-6)
+
+
+@needs_data
+def test_pixels_that_see_nothing_change_neither_the_box_nor_the_scores(tmp_path):
+    """A depth map whose renderer wrote 1e10 where a pixel sees no surface (the peer's own
+    loader clips at 500 for this) imports to the same floor and bounds as without them,
+    and its view truth leaves those pixels out."""
+    import shutil
+
+    from shadowcarve.data import images
+    from shadowcarve.data.deepshadow import read_z_depth
+
+    src = tmp_path / "cactus"
+    shutil.copytree(DATA / "cactus", src)
+    depth = src / "0" / "cactus_depth.exr"
+    z = read_z_depth(depth)
+    holes = np.zeros(z.shape, bool)
+    holes[:6, :6] = True  # floor pixels in a corner
+    assert np.all(z[holes] == z.max())
+    images.write_depth(depth, np.where(holes, 1e10, z))
+    plain = import_deepshadow(DATA / "cactus", tmp_path / "plain")
+    holed = import_deepshadow(src, tmp_path / "holed")
+    assert holed.bounds == plain.bounds and holed.receivers == plain.receivers
+    z_plain, sil_plain = view_truth(plain)
+    z_holed, sil_holed = view_truth(holed)
+    assert not sil_holed[holes].any() and np.array_equal(sil_holed, sil_plain & ~holes)
+    np.testing.assert_array_equal(z_holed, z_plain)  # the holes stand at the farthest surface

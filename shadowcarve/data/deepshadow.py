@@ -114,6 +114,10 @@ def import_deepshadow(src, out) -> Dataset:
     base = depth_files[0].name[:-len("_depth.exr")]
     z = read_z_depth(depth_files[0])
     h, w = z.shape
+    seen = images.seen_surface(z)
+    if not seen.any():
+        raise DatasetError(f"{depth_files[0]}: no pixel sees a surface")
+    z_seen = z[seen]  # the floor, the depth range and the bounds: surfaces only
     intr = Intrinsics(w=w, h=h, fl_x=f, fl_y=f, cx=w / 2 + 0.5, cy=h / 2 + 0.5)
     c2w = np.eye(4)
     c2w[:3, 3] = cam
@@ -135,8 +139,8 @@ def import_deepshadow(src, out) -> Dataset:
         if (src / "0" / f"{base}{suffix}").is_file():
             view_gt[key] = f"gt/{suffix[1:]}"
             shutil.copyfile(src / "0" / f"{base}{suffix}", out / view_gt[key])
-    far = floor_depth(z)
-    near, deep = float(z.min()), float(z.max())
+    far = floor_depth(z_seen)
+    near, deep = float(z_seen.min()), float(z_seen.max())
     margin = MARGIN * (deep - near)
     receivers, bottom = [], cam[2] - deep - margin
     half = np.array([w, h]) / 2 / f  # the frustum's half extent per unit depth

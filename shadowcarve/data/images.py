@@ -20,10 +20,20 @@ def write_mask(path: Path, mask: np.ndarray) -> None:
 
 
 def read_gray(path: Path) -> np.ndarray:
-    """Read a PNG as uint8, shape (h, w); RGB(A) images are reduced to their first channel."""
+    """Read a PNG as uint8, shape (h, w); RGB(A) images are reduced to their first channel,
+    1-bit images read 0 or 255 and 16-bit ones are scaled to 8 bits (so that a threshold
+    at the middle grey means the same for all)."""
     with Image.open(path) as img:
         arr = np.asarray(img)
-    return arr if arr.ndim == 2 else arr[..., 0]
+    arr = arr if arr.ndim == 2 else arr[..., 0]
+    if arr.dtype == bool:
+        return np.where(arr, 255, 0).astype(np.uint8)
+    if arr.dtype != np.uint8:
+        # PIL reads 16-bit PNGs as uint16 or int32 ("I;16", "I"); 8-bit values in an int
+        # array keep their scale.
+        top = 65535 if arr.dtype == np.uint16 or arr.max(initial=0) > 255 else 255
+        return np.round(np.clip(arr, 0, top) * (255.0 / top)).astype(np.uint8)
+    return arr
 
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
@@ -52,6 +62,20 @@ def read_rgb(path: Path) -> np.ndarray:
     """Read an image as uint8 RGB, shape (h, w, 3)."""
     with Image.open(path) as img:
         return np.asarray(img.convert("RGB"))
+
+
+#: A z-depth this many times the median or more, or one that is not finite, is a pixel
+#: that sees no surface (renderers write 1e10 or a half float's largest value there).
+BACKGROUND_FACTOR = 100.0
+
+
+def seen_surface(z: np.ndarray) -> np.ndarray:
+    """The pixels of a z-depth map that see a surface (bool, same shape): finite and
+    below ``BACKGROUND_FACTOR`` times the median of the finite ones."""
+    finite = np.isfinite(z)
+    if not finite.any():
+        return finite
+    return finite & (z < BACKGROUND_FACTOR * abs(float(np.median(z[finite]))))
 
 
 def write_depth(path: Path, depth: np.ndarray) -> None:

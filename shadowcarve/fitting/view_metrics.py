@@ -94,7 +94,9 @@ def view_truth(ds: Dataset, gt_mesh: trimesh.Trimesh | None = None
         sil = images.read_gray(ds.root / gt["silhouette_path"]) > 127
     else:
         sil = np.ones(z.shape, bool)
-    return z, sil
+    # Pixels that see no surface are scored nowhere and stand at the farthest surface.
+    seen = images.seen_surface(z)
+    return np.where(seen, z, z[seen].max() if seen.any() else 0.0), sil & seen
 
 
 def view_errors(z: np.ndarray, z_gt: np.ndarray, silhouette: np.ndarray,
