@@ -50,16 +50,11 @@ class PruneReport:
     error_change: list
     """Per tested part (smallest first): the rise of the training error, in pixels, when
     it is taken out."""
-    thin: dict | None = None
-    """The same for the thin pieces, when they were tested (``thin_width``)."""
 
     def to_json(self) -> dict:
-        out = {"parts": self.parts, "removed": self.removed,
-               "removed_fraction": self.removed_fraction,
-               "error_change_px": [round(float(x), 2) for x in self.error_change]}
-        if self.thin is not None:
-            out["thin"] = self.thin
-        return out
+        return {"parts": self.parts, "removed": self.removed,
+                "removed_fraction": self.removed_fraction,
+                "error_change_px": [round(float(x), 2) for x in self.error_change]}
 
 
 def solid_parts(sigma: np.ndarray, level: float) -> tuple[np.ndarray, int]:
@@ -128,7 +123,7 @@ class TrainingError:
 
 
 def prune_unsupported(grid: DensityGrid, level: float, error: TrainingError,
-                      min_pixels: float, thin_width: int = 0) -> tuple[DensityGrid, PruneReport]:
+                      min_pixels: float) -> tuple[DensityGrid, PruneReport]:
     """``grid`` without the parts of its solid that no training mask needs.
 
     Parameters
@@ -141,51 +136,18 @@ def prune_unsupported(grid: DensityGrid, level: float, error: TrainingError,
         The training error of a grid.
     min_pixels
         A part stays when taking it out raises the error by at least this many pixels.
-    thin_width
-        With ``thin_width > 0``, after the connected parts the thin pieces of what is left
-        are tested the same way (:func:`thin_pieces`).
     """
     sigma = grid.sigma_numpy()
     labels, n = solid_parts(sigma, level)
-    if n <= 1 and thin_width == 0:
+    if n <= 1:
         return grid, PruneReport(n, 0, 0.0, [])
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
+    total = float(sizes.sum())
     raw = np.asarray(grid.raw, np.float32).reshape((grid.res,) * 3).copy()
     below = sigma < level
     base = error(grid)
-    raw, base, parts = _remove_unneeded(grid, raw, below, labels, n if n > 1 else 0, error,
-                                        base, min_pixels)
-    solid_nodes = max(float(np.count_nonzero(labels)), 1.0)
-    report = PruneReport(n, parts[0], parts[1] / solid_nodes, parts[2])
-    if thin_width > 0:
-        pruned = DensityGrid(grid.bounds, grid.res, raw, grid.activation)
-        pieces, m = thin_pieces(ndimage.binary_fill_holes(pruned.sigma_numpy() >= level),
-                                thin_width)
-        raw, base, thin = _remove_unneeded(grid, raw, below, pieces, m, error, base, min_pixels)
-        report.thin = {"pieces": m, "removed": thin[0], "removed_fraction": thin[1] / solid_nodes,
-                       "error_change_px": [round(float(x), 2) for x in thin[2]]}
-    if report.removed == 0 and not (report.thin or {}).get("removed"):
-        return grid, report
-    return DensityGrid(grid.bounds, grid.res, raw, grid.activation), report
-
-
-def thin_pieces(solid: np.ndarray, width: int) -> tuple[np.ndarray, int]:
-    """Connected pieces (26-connected) of what a morphological opening by a cube ``width``
-    nodes across takes from ``solid``: whatever is thinner than ``width`` nodes in some
-    direction (sheets, layers on the floor, rods, thin walls, bumps). Space outside the grid
-    counts as empty. Returns the label grid (int, 0 elsewhere) and the count."""
-    body = ndimage.binary_opening(solid, np.ones((width,) * 3, bool), border_value=0)
-    return ndimage.label(solid & ~body, structure=np.ones((3, 3, 3), bool))
-
-
-def _remove_unneeded(grid, raw, below, labels, n, error, base, min_pixels):
-    """Remove from ``raw`` each labelled piece whose removal raises ``error`` by less than
-    ``min_pixels``, smallest first. Returns (raw, error, (removed, removed nodes, error
-    changes))."""
-    if n == 0:
-        return raw, base, (0, 0.0, [])
-    sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
     order = list(np.argsort(sizes, kind="stable") + 1)
-    # Many small pieces: try the smaller rest together first (one prediction instead of
+    # Many small parts: try the smaller rest together first (one prediction instead of
     # one each); only if they are needed together are they tested one by one.
     queue = [[p] for p in order] if len(order) <= MAX_TESTS else \
         [order[:-MAX_TESTS]] + [[p] for p in order[-MAX_TESTS:]]
@@ -193,7 +155,7 @@ def _remove_unneeded(grid, raw, below, labels, n, error, base, min_pixels):
     while queue:
         members = queue.pop(0)
         inside = np.isin(labels, members)
-        # The pieces' nodes and the sub-level rim around them, so the marched
+        # The parts' nodes and the sub-level rim around them, so the marched
         # (interpolated) field holds nothing of them either.
         region = inside | (ndimage.binary_dilation(inside, np.ones((3, 3, 3), bool)) & below)
         trial = raw.copy()
@@ -206,7 +168,10 @@ def _remove_unneeded(grid, raw, below, labels, n, error, base, min_pixels):
             removed_volume += float(sizes[np.asarray(members) - 1].sum())
         elif len(members) > 1:
             queue = [[p] for p in members] + queue
-    return raw, base, (removed, removed_volume, changes)
+    if removed == 0:
+        return grid, PruneReport(n, 0, 0.0, changes)
+    return (DensityGrid(grid.bounds, grid.res, raw, grid.activation),
+            PruneReport(n, removed, removed_volume / total, changes))
 
 
 def undetermined(hull: np.ndarray, solid: np.ndarray, picture=None) -> dict:
