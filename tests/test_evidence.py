@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from shadowcarve.elements import Bounds
+from shadowcarve.elements import Bounds, Receiver
 from shadowcarve.fitting.config import PRESETS, merge, resolve, schedule_for
-from shadowcarve.fitting.evidence import prune_unsupported, solid_parts, undetermined
+from shadowcarve.fitting.evidence import (prune_unsupported, receiver_layers, solid_parts,
+                                          undetermined)
 from shadowcarve.fitting.frames import compact_masks, thin_fraction, working_width
 from shadowcarve.model.grid import DensityGrid
 
@@ -120,3 +121,49 @@ def test_shadow_recall_tells_a_hull_that_misses_the_object(tiny):
     empty, full = np.zeros((16,) * 3, bool), np.ones((16,) * 3, bool)
     assert error.shadow_recall(hull_grid(empty, ds.bounds)) == 0.0
     assert error.shadow_recall(hull_grid(full, ds.bounds)) > 0.9
+
+
+FLOOR = Receiver("floor", (0.5, 0.0, 0.5), (0.5, 0.0, 0.0), (0.0, 0.0, -0.5))
+
+
+def test_layers_on_the_floor_are_what_lies_low_away_from_what_stands_on_it():
+    """A leg standing on the floor keeps its foot; a skirt around it and a flat mound
+    beside it are layers; a block floating above the floor is none."""
+    res = 24
+    grid = DensityGrid(BOX, res)
+    solid = np.zeros((res,) * 3, bool)  # [z, y, x]; the floor is y = 0
+    solid[10:13, 0:20, 10:13] = True    # a leg
+    solid[6:17, 0:2, 6:17] = True       # a skirt around its foot
+    solid[2:5, 0:3, 18:22] = True       # a mound on its own
+    solid[2:5, 10:14, 2:5] = True       # a floating block
+    labels, n = receiver_layers(solid, grid, [FLOOR], 6.0)
+    layer = labels > 0
+    assert not layer[10:13, :, 10:13].any()        # the leg and its foot
+    assert layer[6, 0, 6] and layer[16, 1, 16]     # the skirt's corners
+    assert layer[2:5, 0:3, 18:22].all()            # the mound
+    assert not layer[2:5, 10:14, 2:5].any()        # nothing above 6 voxels
+    assert n == 2                                  # the skirt's ring and the mound
+    # The layers hug the floor whichever way its normal points.
+    down = Receiver("floor", FLOOR.center, FLOOR.axis_v, FLOOR.axis_u)
+    assert np.array_equal(receiver_layers(solid, grid, [down], 6.0)[0] > 0, layer)
+
+
+def test_a_layer_no_mask_needs_is_removed_and_its_leg_kept():
+    res = 24
+    legs = [((10, 0, 10), (13, 20, 13))]
+    grid = _grid_with(legs + [((6, 0, 6), (17, 2, 17))], res)
+    level = 10.0
+
+    def error(g):  # the "masks" see the leg; the skirt changes nothing
+        return 0.0 if g.sigma_numpy()[11, 15, 11] > level else 1000.0
+
+    pruned, report = prune_unsupported(grid, level, error, 1.0, (FLOOR,), 6.0)
+    assert report.parts == 1 and report.layers["removed"] == 1
+    s = pruned.sigma_numpy()
+    assert s[11, 15, 11] > level and s[11, 0, 11] > level  # the leg and its foot
+    assert s[6, 0, 6] < 1e-3 and s[16, 1, 16] < 1e-3       # the skirt is gone
+    _, kept = prune_unsupported(grid, level, lambda g: 1000.0 * (g.sigma_numpy()[6, 0, 6]
+                                                                 < level), 1.0, (FLOOR,), 6.0)
+    assert kept.layers["removed"] == 0  # a skirt the masks need stays
+    _, off = prune_unsupported(grid, level, error, 1.0, (FLOOR,), 0.0)
+    assert off.layers is None and off.removed == 0

@@ -196,6 +196,10 @@ class EvidenceConfig:
     min_pixels_per_frame: float = field(default=0.25, metadata=_range(0.0))
     """A part stays when taking it out raises the squared training-mask error by at
     least this many pixels per training frame."""
+    layer_voxels: float = field(default=6.0, metadata=_range(0.0))
+    """Also test, by the same rule, the layers of the solid on each receiver: the solid
+    within this many voxels of the plane, except under what stands higher (skirts and
+    mounds on the floor). 0 tests parts only."""
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,13 @@ blocked, so it stays.
 
 Parts are tested one at a time from the smallest up, each against the grid as already
 pruned, so two floaters that hide each other's shadow cannot keep each other.
+
+Layers on a receiver. A layer lying on the floor is joined to the object it surrounds, so
+it is no part of its own; seen from any camera its top is lit or shadowed as the floor
+under it would be, so the masks need it as little as a floater. After the parts, the
+solid's layers on each receiver (:func:`receiver_layers`: the solid within a few voxels
+of the plane, except under what stands higher) are split into connected pieces and
+tested by the same rule.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ import drjit as dr
 import numpy as np
 from scipy import ndimage
 
+from ..elements import Receiver
 from ..model.grid import DensityGrid
 from ..model.jit import float_array, point_array, vector_array
 from ..model.shadow import ShadowModel
@@ -50,11 +58,17 @@ class PruneReport:
     error_change: list
     """Per tested part (smallest first): the rise of the training error, in pixels, when
     it is taken out."""
+    layers: dict | None = None
+    """The same for the layers on receivers, when they were tested: ``pieces``,
+    ``removed``, ``removed_fraction``, ``error_change_px``."""
 
     def to_json(self) -> dict:
-        return {"parts": self.parts, "removed": self.removed,
-                "removed_fraction": self.removed_fraction,
-                "error_change_px": [round(float(x), 2) for x in self.error_change]}
+        out = {"parts": self.parts, "removed": self.removed,
+               "removed_fraction": self.removed_fraction,
+               "error_change_px": [round(float(x), 2) for x in self.error_change]}
+        if self.layers is not None:
+            out["layers"] = self.layers
+        return out
 
 
 def solid_parts(sigma: np.ndarray, level: float) -> tuple[np.ndarray, int]:
@@ -123,8 +137,10 @@ class TrainingError:
 
 
 def prune_unsupported(grid: DensityGrid, level: float, error: TrainingError,
-                      min_pixels: float) -> tuple[DensityGrid, PruneReport]:
-    """``grid`` without the parts of its solid that no training mask needs.
+                      min_pixels: float, receivers: tuple[Receiver, ...] = (),
+                      layer_voxels: float = 0.0) -> tuple[DensityGrid, PruneReport]:
+    """``grid`` without the parts of its solid, and the layers on its receivers, that no
+    training mask needs.
 
     Parameters
     ----------
@@ -135,19 +151,49 @@ def prune_unsupported(grid: DensityGrid, level: float, error: TrainingError,
     error
         The training error of a grid.
     min_pixels
-        A part stays when taking it out raises the error by at least this many pixels.
+        A piece stays when taking it out raises the error by at least this many pixels.
+    receivers, layer_voxels
+        With ``layer_voxels > 0``, after the parts the layers of the solid on each
+        receiver (:func:`receiver_layers`) are tested the same way.
     """
     sigma = grid.sigma_numpy()
     labels, n = solid_parts(sigma, level)
-    if n <= 1:
+    layered = layer_voxels > 0 and len(receivers) > 0
+    if n <= 1 and not layered:
         return grid, PruneReport(n, 0, 0.0, [])
-    sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
-    total = float(sizes.sum())
     raw = np.asarray(grid.raw, np.float32).reshape((grid.res,) * 3).copy()
     below = sigma < level
     base = error(grid)
+    solid_nodes = max(float(np.count_nonzero(labels)), 1.0)
+    raw, base, (removed, volume, changes) = _remove_unneeded(
+        grid, raw, below, labels, n if n > 1 else 0, error, base, min_pixels)
+    report = PruneReport(n, removed, volume / solid_nodes, changes)
+    if layered:
+        solid = solid_parts(_with_raw(grid, raw).sigma_numpy(), level)[0] > 0
+        pieces, m = receiver_layers(solid, grid, receivers, layer_voxels)
+        raw, base, (removed, volume, changes) = _remove_unneeded(
+            grid, raw, below, pieces, m, error, base, min_pixels)
+        report.layers = {"pieces": m, "removed": removed,
+                         "removed_fraction": volume / solid_nodes,
+                         "error_change_px": [round(float(x), 2) for x in changes]}
+    if report.removed == 0 and not (report.layers or {}).get("removed"):
+        return grid, report
+    return _with_raw(grid, raw), report
+
+
+def _with_raw(grid: DensityGrid, raw: np.ndarray) -> DensityGrid:
+    return DensityGrid(grid.bounds, grid.res, raw, grid.activation)
+
+
+def _remove_unneeded(grid, raw, below, labels, n, error, base, min_pixels):
+    """Take out of ``raw`` each of the ``n`` labelled pieces whose removal raises
+    ``error`` by less than ``min_pixels``, smallest first, each against the grid as
+    already pruned. Returns (raw, error, (pieces removed, nodes removed, error changes))."""
+    if n == 0:
+        return raw, base, (0, 0.0, [])
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
     order = list(np.argsort(sizes, kind="stable") + 1)
-    # Many small parts: try the smaller rest together first (one prediction instead of
+    # Many small pieces: try the smaller rest together first (one prediction instead of
     # one each); only if they are needed together are they tested one by one.
     queue = [[p] for p in order] if len(order) <= MAX_TESTS else \
         [order[:-MAX_TESTS]] + [[p] for p in order[-MAX_TESTS:]]
@@ -155,12 +201,12 @@ def prune_unsupported(grid: DensityGrid, level: float, error: TrainingError,
     while queue:
         members = queue.pop(0)
         inside = np.isin(labels, members)
-        # The parts' nodes and the sub-level rim around them, so the marched
+        # The pieces' nodes and the sub-level rim around them, so the marched
         # (interpolated) field holds nothing of them either.
         region = inside | (ndimage.binary_dilation(inside, np.ones((3, 3, 3), bool)) & below)
         trial = raw.copy()
         trial[region] = EMPTY_RAW
-        after = error(DensityGrid(grid.bounds, grid.res, trial, grid.activation))
+        after = error(_with_raw(grid, trial))
         changes.append(after - base)
         if after - base < min_pixels:
             raw, base = trial, after
@@ -168,10 +214,62 @@ def prune_unsupported(grid: DensityGrid, level: float, error: TrainingError,
             removed_volume += float(sizes[np.asarray(members) - 1].sum())
         elif len(members) > 1:
             queue = [[p] for p in members] + queue
-    if removed == 0:
-        return grid, PruneReport(n, 0, 0.0, changes)
-    return (DensityGrid(grid.bounds, grid.res, raw, grid.activation),
-            PruneReport(n, removed, removed_volume / total, changes))
+    return raw, base, (removed, removed_volume, changes)
+
+
+def receiver_layers(solid: np.ndarray, grid: DensityGrid, receivers, voxels: float
+                    ) -> tuple[np.ndarray, int]:
+    """The layers of ``solid`` lying on the receivers, as connected pieces (26-connected).
+
+    A node belongs to a layer when it lies within ``voxels`` node spacings above a
+    receiver's plane (on the side of the box's centre), within the receiver's extent, and
+    not under what stands higher: its foot on the plane is not within one node spacing of
+    the foot of a solid node between ``voxels`` and ``voxels + 2`` spacings up. Legs and
+    walls standing on the floor keep their feet; a skirt or a mound around them does not.
+
+    Parameters
+    ----------
+    solid : numpy.ndarray
+        bool (res, res, res), [z, y, x], over ``grid``'s bounds and nodes.
+    grid : DensityGrid
+        Where the nodes are.
+    receivers : sequence of Receiver
+    voxels : float
+        The layers' thickness, in node spacings along each receiver's normal.
+
+    Returns
+    -------
+    labels : numpy.ndarray
+        int (res, res, res), 0 outside the layers.
+    n : int
+    """
+    res = grid.res
+    spacing = grid.extent / res  # (x, y, z)
+    ijk = np.stack(np.meshgrid(*(np.arange(res),) * 3, indexing="ij"), -1)[..., ::-1]
+    points = np.asarray(grid.bounds.lo) + (ijk + 0.5) * spacing  # [z, y, x] -> (x, y, z)
+    centre = 0.5 * (np.asarray(grid.bounds.lo) + np.asarray(grid.bounds.hi))
+    layer = np.zeros(solid.shape, bool)
+    for rec in receivers:
+        normal = rec.normal if np.dot(centre - rec.center, rec.normal) >= 0 else -rec.normal
+        rel = points - np.asarray(rec.center)
+        step = float(np.abs(normal) @ spacing)
+        height = rel @ normal / step
+        axes = [np.asarray(a) / np.linalg.norm(a) for a in (rec.axis_u, rec.axis_v)]
+        half = [float(np.linalg.norm(a)) for a in (rec.axis_u, rec.axis_v)]
+        steps = [float(np.abs(a) @ spacing) for a in axes]
+        coords = [rel @ a for a in axes]
+        within = (np.abs(coords[0]) <= half[0] + steps[0]) & \
+            (np.abs(coords[1]) <= half[1] + steps[1])
+        # Feet on the plane, in cells one node spacing wide: counted from the lowest
+        # node so that a grid aligned with the plane puts each column in one cell.
+        cells = [np.floor((c - c.min()) / st + 0.5).astype(int) for c, st in zip(coords, steps)]
+        low = solid & within & (height >= -1.0) & (height < voxels)
+        standing = solid & (height >= voxels) & (height < voxels + 2.0)
+        feet = np.zeros((cells[0].max() + 1, cells[1].max() + 1), bool)
+        feet[cells[0][standing], cells[1][standing]] = True
+        feet = ndimage.binary_dilation(feet, np.ones((3, 3), bool))
+        layer |= low & ~feet[cells[0], cells[1]]
+    return ndimage.label(layer, structure=np.ones((3, 3, 3), bool))
 
 
 def undetermined(hull: np.ndarray, solid: np.ndarray, picture=None) -> dict:

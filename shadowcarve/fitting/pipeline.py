@@ -317,16 +317,19 @@ def light_positions(lights, bounds: Bounds) -> np.ndarray:
 
 
 def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConfig) -> dict:
-    """Replace the trainer's grid by one without its unsupported parts (``fitting/evidence.py``)
-    and return a record of what was removed; with a ground truth the record also has the
+    """Replace the trainer's grid by one without its unsupported parts and layers on the
+    receivers (``fitting/evidence.py``) and return a record of what was removed; with a ground truth the record also has the
     unpruned mesh's geometry numbers, so every run shows what pruning changed."""
     grid = trainer.grid
     error = TrainingError(evaluator.model(), frames, marched_factor(cfg), cfg.model.sparse)
     min_pixels = cfg.evidence.min_pixels_per_frame * error.frames
-    pruned, report = prune_unsupported(grid, evaluator.level(grid), error, min_pixels)
+    pruned, report = prune_unsupported(grid, evaluator.level(grid), error, min_pixels,
+                                       tuple(evaluator.dataset.receivers),
+                                       cfg.evidence.layer_voxels)
     record = report.to_json()
     last = final_evaluation(trainer)
-    if report.removed and last is not None and "volumetric_iou" in last:
+    removed = report.removed or (report.layers or {}).get("removed")
+    if removed and last is not None and "volumetric_iou" in last:
         record["before"] = {k: last[k] for k in ("volumetric_iou", "chamfer", "fscore")}
     trainer.grid = pruned
     return record

@@ -119,6 +119,11 @@ def evidence_lines(metrics: dict) -> list[str]:
         lines.append(f"Pruned: {prune['removed']} of {prune['parts']} parts of the fitted solid "
                      f"({100 * prune['removed_fraction']:.1f} % of its volume) changed no "
                      "training mask and were removed.")
+    layers = (prune or {}).get("layers") or {}
+    if layers.get("removed"):
+        lines.append(f"Pruned: {layers['removed']} of {layers['pieces']} layers lying on a receiver "
+                     f"({100 * layers['removed_fraction']:.1f} % of the solid's volume) changed "
+                     "no training mask and were removed.")
     und = metrics.get("undetermined")
     if und:
         share = 100 * und["fraction"]
