@@ -121,9 +121,9 @@ def evidence_lines(metrics: dict) -> list[str]:
                      "training mask and were removed.")
     layers = (prune or {}).get("layers") or {}
     if layers.get("removed"):
-        lines.append(f"Pruned: {layers['removed']} of {layers['pieces']} layers lying on a receiver "
-                     f"({100 * layers['removed_fraction']:.1f} % of the solid's volume) changed "
-                     "no training mask and were removed.")
+        lines.append(f"Pruned: {layers['removed']} of {layers['pieces']} layers lying on a "
+                     f"receiver ({100 * layers['removed_fraction']:.1f} % of the solid's volume) "
+                     "changed no training mask and were removed.")
     und = metrics.get("undetermined")
     if und:
         share = 100 * und["fraction"]
