@@ -1,4 +1,5 @@
-"""Material without evidence: connected parts, the removal rule, the undetermined share."""
+"""Material without evidence: connected parts, layers on a receiver, the removal rule, the
+undetermined share."""
 
 from __future__ import annotations
 
@@ -6,8 +7,12 @@ import numpy as np
 
 from shadowcarve.elements import Bounds, Receiver
 from shadowcarve.fitting.config import PRESETS, merge, resolve, schedule_for
-from shadowcarve.fitting.evidence import (prune_unsupported, receiver_layers, solid_parts,
-                                          undetermined)
+from shadowcarve.fitting.evidence import (
+    prune_unsupported,
+    receiver_layers,
+    solid_parts,
+    undetermined,
+)
 from shadowcarve.fitting.frames import compact_masks, thin_fraction, working_width
 from shadowcarve.model.grid import DensityGrid
 

@@ -318,8 +318,9 @@ def light_positions(lights, bounds: Bounds) -> np.ndarray:
 
 def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConfig) -> dict:
     """Replace the trainer's grid by one without its unsupported parts and layers on the
-    receivers (``fitting/evidence.py``) and return a record of what was removed; with a ground truth the record also has the
-    unpruned mesh's geometry numbers, so every run shows what pruning changed."""
+    receivers (``fitting/evidence.py``) and return a record of what was removed; with a
+    ground truth the record also has the unpruned mesh's geometry numbers, so every run
+    shows what pruning changed."""
     grid = trainer.grid
     error = TrainingError(evaluator.model(), frames, marched_factor(cfg), cfg.model.sparse)
     min_pixels = cfg.evidence.min_pixels_per_frame * error.frames
