@@ -62,6 +62,11 @@ class PruneReport:
     """The same for the layers on receivers, when they were tested: ``pieces``,
     ``removed``, ``removed_fraction``, ``error_change_px``."""
 
+    @property
+    def changed(self) -> bool:
+        """Whether anything was removed."""
+        return bool(self.removed or (self.layers or {}).get("removed"))
+
     def to_json(self) -> dict:
         out = {"parts": self.parts, "removed": self.removed,
                "removed_fraction": self.removed_fraction,
@@ -176,9 +181,7 @@ def prune_unsupported(grid: DensityGrid, level: float, error: TrainingError,
         report.layers = {"pieces": m, "removed": removed,
                          "removed_fraction": volume / solid_nodes,
                          "error_change_px": [round(float(x), 2) for x in changes]}
-    if report.removed == 0 and not (report.layers or {}).get("removed"):
-        return grid, report
-    return _with_raw(grid, raw), report
+    return (_with_raw(grid, raw) if report.changed else grid), report
 
 
 def _with_raw(grid: DensityGrid, raw: np.ndarray) -> DensityGrid:

@@ -329,8 +329,7 @@ def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConf
                                        cfg.evidence.layer_voxels)
     record = report.to_json()
     last = final_evaluation(trainer)
-    removed = report.removed or (report.layers or {}).get("removed")
-    if removed and last is not None and "volumetric_iou" in last:
+    if report.changed and last is not None and "volumetric_iou" in last:
         record["before"] = {k: last[k] for k in ("volumetric_iou", "chamfer", "fscore")}
     trainer.grid = pruned
     return record
