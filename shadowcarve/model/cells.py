@@ -74,13 +74,19 @@ def interpolate(corners, frac):
     return dr.lerp(dr.lerp(c00, c01, frac.y), dr.lerp(c10, c11, frac.y), frac.z)
 
 
+def packed_slots(res: int, occupancy=None) -> int:
+    """Slots of a packed copy: every cell, or the occupancy's capacity (its occupied
+    cells, the empty and solid slots and the padding)."""
+    return cells_per_axis(res) ** 3 if occupancy is None else occupancy.capacity
+
+
 def _corner_nodes(res: int, occupancy=None):
     """Per packed slot: the 8 nodes its corners copy (CORNERS order) and whether it is a
     real cell (False for a sparse copy's empty and solid slots and its padding)."""
     import mitsuba as mi
 
     cells = cells_per_axis(res)
-    slots = cells**3 if occupancy is None else occupancy.capacity
+    slots = packed_slots(res, occupancy)
     slot = dr.arange(mi.UInt32, slots)
     if occupancy is not None:  # slot s holds occupied cell cells[s - FIRST_SLOT]
         real = (slot >= FIRST_SLOT) & (slot < opaque_uint(occupancy.slots))

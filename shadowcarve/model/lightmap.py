@@ -22,11 +22,11 @@ import numpy as np
 
 from ..elements import Bounds, Light
 from .cells import (
-    cells_per_axis,
     corner_weights,
     interpolate,
     locate,
     pack,
+    packed_slots,
     unpack_gradient,
 )
 from .jit import (
@@ -304,7 +304,7 @@ class LightMarch(dr.CustomOp):
         lane = dr.arange(mi.UInt32, n_rays)
         blocks = opaque_uint(self.blocks)
         occupancy = self.occupancy
-        slots = cells_per_axis(res) ** 3 if occupancy is None else occupancy.capacity
+        slots = packed_slots(res, occupancy)
         grad = dr.zeros(mi.Float, slots * 8)
         row = (lambda k: lane * blocks + k) if layout is None else \
             (lambda k: layout.base + k - layout.k_first)

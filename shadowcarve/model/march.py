@@ -32,11 +32,11 @@ from dataclasses import dataclass
 import drjit as dr
 
 from .cells import (
-    cells_per_axis,
     corner_weights,
     interpolate,
     locate,
     pack,
+    packed_slots,
     unpack_gradient,
 )
 from .jit import opaque_uint
@@ -180,7 +180,7 @@ class CameraMarch(dr.CustomOp):
         lane = dr.arange(mi.UInt32, seg.width())
         const = -g_depth * depth - g_vis * visible - g_trans * trans
         occupancy = self.occupancy
-        slots = cells_per_axis(res) ** 3 if occupancy is None else occupancy.capacity
+        slots = packed_slots(res, occupancy)
         grad = dr.zeros(mi.Float, slots * 8 * channels)
         n_blocks = opaque_uint(blocks)
 
