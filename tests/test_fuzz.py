@@ -179,7 +179,7 @@ CONFIG_KEYS = {"": ["method", "shadow_test", "seed", "bounds", "bounds_from", "e
                "reg": ["tv", "area_step", "hull", "silhouette"],
                "model": ["supersample", "shadow_bias_voxels", "shadow_bias_max_voxels"],
                "mesh": ["surface_optical_depth", "smooth_pairs"],
-               "evidence": ["prune", "min_pixels_per_frame"],
+               "evidence": ["prune", "min_pixels_per_frame", "fill"],
                "score": ["surface_samples", "iou_lattice"]}
 
 

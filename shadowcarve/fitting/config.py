@@ -200,6 +200,10 @@ class EvidenceConfig:
     """Also test, by the same rule, the layers of the solid on each receiver: the solid
     within this many voxels of the plane, except under what stands higher (skirts and
     mounds on the floor). 0 tests parts only."""
+    fill: bool = True
+    """Then fill, piece by piece by the same rule, the space inside the carved hull that
+    the result's own outline encloses from every training camera (``fitting/enclosed.py``):
+    where the masks cannot tell a shell from a solid, the result is the solid."""
 
 
 @dataclass(frozen=True)

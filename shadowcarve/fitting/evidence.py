@@ -114,7 +114,7 @@ class TrainingError:
         hence the hull; or it reaches floor in the object's shadow, hence in the hull's,
         unless the hull blocks it first), so a conservative hull's recall is near 1."""
         hit = total = 0.0
-        view, occupancy = self._view(grid)
+        view, occupancy = self.view(grid)
         with dr.suspend_grad():
             sigma = view.sigma()
             for light, o, d, target in self.batches:
@@ -125,13 +125,13 @@ class TrainingError:
                 hit += float(dr.count(dark & explained)[0])
         return hit / total if total else 1.0
 
-    def _view(self, grid: DensityGrid):
+    def view(self, grid: DensityGrid):
         """The marched grid and, where ``sparse`` marches it so, its occupancy."""
         occupancy = sparse_occupancy(grid, self.sparse, self.supersample)[0]
         return grid.marched(self.supersample), occupancy
 
     def __call__(self, grid: DensityGrid) -> float:
-        view, occupancy = self._view(grid)
+        view, occupancy = self.view(grid)
         total = 0.0
         with dr.suspend_grad():
             sigma = view.sigma()
@@ -174,17 +174,18 @@ def prune_unsupported(grid: DensityGrid, level: float, error: TrainingError,
         grid, raw, below, labels, n if n > 1 else 0, error, base, min_pixels)
     report = PruneReport(n, removed, volume / solid_nodes, changes)
     if layered:
-        solid = solid_parts(_with_raw(grid, raw).sigma_numpy(), level)[0] > 0
+        solid = solid_parts(with_raw(grid, raw).sigma_numpy(), level)[0] > 0
         pieces, m = receiver_layers(solid, grid, receivers, layer_voxels)
         raw, base, (removed, volume, changes) = _remove_unneeded(
             grid, raw, below, pieces, m, error, base, min_pixels)
         report.layers = {"pieces": m, "removed": removed,
                          "removed_fraction": volume / solid_nodes,
                          "error_change_px": [round(float(x), 2) for x in changes]}
-    return (_with_raw(grid, raw) if report.changed else grid), report
+    return (with_raw(grid, raw) if report.changed else grid), report
 
 
-def _with_raw(grid: DensityGrid, raw: np.ndarray) -> DensityGrid:
+def with_raw(grid: DensityGrid, raw: np.ndarray) -> DensityGrid:
+    """``grid`` with other raw values, float32 (R, R, R)."""
     return DensityGrid(grid.bounds, grid.res, raw, grid.activation)
 
 
@@ -192,32 +193,58 @@ def _remove_unneeded(grid, raw, below, labels, n, error, base, min_pixels):
     """Take out of ``raw`` each of the ``n`` labelled pieces whose removal raises
     ``error`` by less than ``min_pixels``, smallest first, each against the grid as
     already pruned. Returns (raw, error, (pieces removed, nodes removed, error changes))."""
+    def remove(trial, inside):
+        # The pieces' nodes and the sub-level rim around them, so the marched
+        # (interpolated) field holds nothing of them either.
+        trial[inside | (ndimage.binary_dilation(inside, np.ones((3, 3, 3), bool)) & below)] = \
+            EMPTY_RAW
+    return silent_edits(grid, raw, labels, n, remove, error, base, min_pixels)
+
+
+def silent_edits(grid: DensityGrid, raw: np.ndarray, labels: np.ndarray, n: int, edit,
+                 error: TrainingError, base: float, min_pixels: float):
+    """Apply to ``raw`` the edit of each of the ``n`` labelled pieces that raises
+    ``error`` by less than ``min_pixels``, smallest piece first, each against the grid
+    as already edited.
+
+    Parameters
+    ----------
+    raw : numpy.ndarray
+        float32 (R, R, R), ``grid``'s raw values; not modified.
+    labels : numpy.ndarray
+        int (R, R, R), pieces ``1..n``, 0 elsewhere.
+    edit : callable
+        ``edit(trial, inside)`` changes the copy ``trial`` of the raw values in place for
+        the pieces marked by the bool grid ``inside``.
+    base : float
+        ``error`` of ``raw``.
+
+    Returns
+    -------
+    (raw, error, (pieces edited, their nodes, the error change of each test))
+    """
     if n == 0:
         return raw, base, (0, 0.0, [])
     sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
     order = list(np.argsort(sizes, kind="stable") + 1)
     # Many small pieces: try the smaller rest together first (one prediction instead of
-    # one each); only if they are needed together are they tested one by one.
+    # one each); only if that is refused are they tested one by one.
     queue = [[p] for p in order] if len(order) <= MAX_TESTS else \
         [order[:-MAX_TESTS]] + [[p] for p in order[-MAX_TESTS:]]
-    changes, removed, removed_volume = [], 0, 0.0
+    changes, edited, edited_volume = [], 0, 0.0
     while queue:
         members = queue.pop(0)
-        inside = np.isin(labels, members)
-        # The pieces' nodes and the sub-level rim around them, so the marched
-        # (interpolated) field holds nothing of them either.
-        region = inside | (ndimage.binary_dilation(inside, np.ones((3, 3, 3), bool)) & below)
         trial = raw.copy()
-        trial[region] = EMPTY_RAW
-        after = error(_with_raw(grid, trial))
+        edit(trial, np.isin(labels, members))
+        after = error(with_raw(grid, trial))
         changes.append(after - base)
         if after - base < min_pixels:
             raw, base = trial, after
-            removed += len(members)
-            removed_volume += float(sizes[np.asarray(members) - 1].sum())
+            edited += len(members)
+            edited_volume += float(sizes[np.asarray(members) - 1].sum())
         elif len(members) > 1:
             queue = [[p] for p in members] + queue
-    return raw, base, (removed, removed_volume, changes)
+    return raw, base, (edited, edited_volume, changes)
 
 
 def receiver_layers(solid: np.ndarray, grid: DensityGrid, receivers, voxels: float
@@ -246,10 +273,8 @@ def receiver_layers(solid: np.ndarray, grid: DensityGrid, receivers, voxels: flo
         int (res, res, res), 0 outside the layers.
     n : int
     """
-    res = grid.res
-    spacing = grid.extent / res  # (x, y, z)
-    ijk = np.stack(np.meshgrid(*(np.arange(res),) * 3, indexing="ij"), -1)[..., ::-1]
-    points = np.asarray(grid.bounds.lo) + (ijk + 0.5) * spacing  # [z, y, x] -> (x, y, z)
+    spacing = grid.extent / grid.res  # (x, y, z)
+    points = grid.node_points()
     centre = 0.5 * (np.asarray(grid.bounds.lo) + np.asarray(grid.bounds.hi))
     layer = np.zeros(solid.shape, bool)
     for rec in receivers:

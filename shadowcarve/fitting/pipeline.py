@@ -27,6 +27,7 @@ from ..model.grid import DensityGrid
 from .carve import OPAQUE_PER_VOXEL, carve
 from .config import FitConfig, marched_factor, save_toml, schedule_for
 from .depth_map import DepthMapResult, as_density, fit_depth_map, mesh_of, nearest_resampled
+from .enclosed import fill_enclosed
 from .evaluate import Evaluator, Metrics, RunMetrics, heldout_metrics
 from .evidence import TrainingError, prune_unsupported, undetermined
 from .frames import FrameSet, compact_masks, load_frames, mask_sample
@@ -269,7 +270,8 @@ def fit_density(state: FitState, out=None, resume: bool = False, on_stage=None,
         if out is not None:
             trainer.save(Path(out) / CHECKPOINT, stamp)
     state.trainer, state.times["stages_s"] = trainer, trainer.history.stage_times
-    state.prune = prune(state.evaluator, trainer, frames, cfg) if cfg.evidence.prune else {}
+    state.prune = prune(state.evaluator, trainer, frames, cfg) \
+        if cfg.evidence.prune or cfg.evidence.fill else {}
     state.grid = trainer.grid
     state.mesh = state.evaluator.mesh(state.grid)
     return state
@@ -318,20 +320,29 @@ def light_positions(lights, bounds: Bounds) -> np.ndarray:
 
 def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConfig) -> dict:
     """Replace the trainer's grid by one without its unsupported parts and layers on the
-    receivers (``fitting/evidence.py``) and return a record of what was removed; with a
-    ground truth the record also has the unpruned mesh's geometry numbers, so every run
-    shows what pruning changed."""
+    receivers (``fitting/evidence.py``), then with the space its outlines enclose filled
+    where the masks allow (``fitting/enclosed.py``), and return a record of what changed;
+    with a ground truth the record also has the unedited mesh's geometry numbers, so every
+    run shows what the edits changed."""
     grid = trainer.grid
     error = TrainingError(evaluator.model(), frames, marched_factor(cfg), cfg.model.sparse)
     min_pixels = cfg.evidence.min_pixels_per_frame * error.frames
-    pruned, report = prune_unsupported(grid, evaluator.level(grid), error, min_pixels,
-                                       tuple(evaluator.dataset.receivers),
-                                       cfg.evidence.layer_voxels)
-    record = report.to_json()
+    level = evaluator.level(grid)
+    edited, record, changed = grid, {}, False
+    if cfg.evidence.prune:
+        edited, report = prune_unsupported(grid, level, error, min_pixels,
+                                           tuple(evaluator.dataset.receivers),
+                                           cfg.evidence.layer_voxels)
+        record, changed = report.to_json(), report.changed
+    if cfg.evidence.fill:
+        allowed = trainer.allowed(grid.res)
+        allowed = np.ones((grid.res,) * 3, bool) if allowed is None else allowed > 0
+        edited, filled = fill_enclosed(edited, level, error, frames, allowed, min_pixels)
+        record["fill"], changed = filled.to_json(), changed or filled.filled > 0
     last = final_evaluation(trainer)
-    if report.changed and last is not None and "volumetric_iou" in last:
+    if changed and last is not None and "volumetric_iou" in last:
         record["before"] = {k: last[k] for k in ("volumetric_iou", "chamfer", "fscore")}
-    trainer.grid = pruned
+    trainer.grid = edited
     return record
 
 

@@ -115,7 +115,7 @@ def evidence_lines(metrics: dict) -> list[str]:
                      + ("." if hull.get("trusted", True) else ", too few: the fit acted in "
                         "the whole box."))
     prune = metrics.get("prune")
-    if prune and prune["parts"] > 1:
+    if prune and prune.get("parts", 0) > 1:
         lines.append(f"Pruned: {prune['removed']} of {prune['parts']} parts of the fitted solid "
                      f"({100 * prune['removed_fraction']:.1f} % of its volume) changed no "
                      "training mask and were removed.")
@@ -124,6 +124,13 @@ def evidence_lines(metrics: dict) -> list[str]:
         lines.append(f"Pruned: {layers['removed']} of {layers['pieces']} layers lying on a "
                      f"receiver ({100 * layers['removed_fraction']:.1f} % of the solid's volume) "
                      "changed no training mask and were removed.")
+    fill = (prune or {}).get("fill") or {}
+    if fill.get("filled"):
+        lines.append(f"Filled: {fill['filled']} of {fill['pieces']} pieces of the space the "
+                     "result's outlines enclose from every camera (their volume "
+                     f"{100 * fill['filled_fraction']:.1f} % of the solid's) changed no "
+                     "training mask: the masks cannot tell a shell from a solid there, and "
+                     "the result is the solid.")
     und = metrics.get("undetermined")
     if und:
         share = 100 * und["fraction"]

@@ -140,6 +140,11 @@ class DensityGrid:
         with dr.suspend_grad():
             return np.asarray(self.sigma(), np.float32).reshape((self.res,) * 3)
 
+    def node_points(self) -> np.ndarray:
+        """World positions (x, y, z) of the nodes, NumPy, shape (res, res, res, 3), [z, y, x]."""
+        ijk = np.stack(np.meshgrid(*(np.arange(self.res),) * 3, indexing="ij"), -1)[..., ::-1]
+        return np.asarray(self.bounds.lo) + (ijk + 0.5) * (self.extent / self.res)
+
     def node_positions(self, index=None):
         """World positions of the nodes (mi.Point3f, [z, y, x] order), or of the nodes
         ``index`` (mi.UInt32) only."""

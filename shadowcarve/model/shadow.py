@@ -162,13 +162,7 @@ class ShadowModel:
 
         t_recv, normal = receiver_hit(origin, direction, self.receivers)
         hit = dr.isfinite(t_recv)
-        step = self.step_length(grid)
-        seg = segments(origin, direction, self.bounds, t_recv, step, jitter)
-        if occupancy is not None:
-            seg = occupied_part(seg, grid.res, occupancy)
-        # No segment inside the box is longer than its diagonal: a bound known on the
-        # host, so the step needs no synchronisation (and can be frozen).
-        max_count = int(np.ceil(self.diagonal / step)) + 1
+        seg, max_count = self._segments(grid, origin, direction, t_recv, jitter, occupancy)
         smap = self.shadow_map(light_index, grid).build(sigma, grid.res, occupancy)
         x_recv = dr.fma(direction, dr.select(hit, t_recv, 0.0), origin)
         if self.config.test == "transmittance":
@@ -186,6 +180,25 @@ class ShadowModel:
             shadow = self._depth_test(smap, x_mean) * (1.0 - dr.select(hit, 0.0, trans))
         depth_out = depth + trans * dr.select(hit, t_recv, 0.0)
         return Prediction(shadow=shadow, opacity=1.0 - trans, depth=depth_out)
+
+    def opacity(self, grid: DensityGrid, sigma, origin, direction, occupancy=None):
+        """``1 - T`` of camera rays up to the first receiver, no light involved: the
+        outline of the density as a camera sees it (mi.Float per ray; arguments as
+        :meth:`predict`'s, sampled at the middle of each interval)."""
+        t_recv, _ = receiver_hit(origin, direction, self.receivers)
+        seg, max_count = self._segments(grid, origin, direction, t_recv, 0.5, occupancy)
+        return 1.0 - march(sigma, seg, grid.res, max_count=max_count, occupancy=occupancy)[0]
+
+    def _segments(self, grid: DensityGrid, origin, direction, t_recv, jitter, occupancy):
+        """The rays' sampled segments in the box up to ``t_recv`` and a bound on their
+        sample count."""
+        step = self.step_length(grid)
+        seg = segments(origin, direction, self.bounds, t_recv, step, jitter)
+        if occupancy is not None:
+            seg = occupied_part(seg, grid.res, occupancy)
+        # No segment inside the box is longer than its diagonal: a bound known on the
+        # host, so the step needs no synchronisation (and can be frozen).
+        return seg, int(np.ceil(self.diagonal / step)) + 1
 
     def _node_visibility(self, smap: DeepShadowMap, grid: DensityGrid, sigma, light_index,
                          occupancy):
