@@ -89,3 +89,13 @@ def test_nothing_is_filled_outside_the_allowed_space(setting):
                                 np.zeros((RES,) * 3, bool), 1.0)
     assert (report.pieces, report.filled) == (0, 0)
     assert np.array_equal(out.sigma_numpy(), grid.sigma_numpy())
+
+
+def test_the_report_says_what_was_filled():
+    from shadowcarve.fitting.report import evidence_lines
+
+    def text(**fill):
+        return " ".join(evidence_lines({"prune": {"fill": fill}}))
+
+    assert "Filled: 3 of 5 pieces" in text(pieces=5, filled=3, filled_fraction=0.2)
+    assert "Filled" not in text(pieces=5, filled=0, filled_fraction=0.0)
