@@ -13,13 +13,15 @@ import time
 import numpy as np
 import pytest
 
-#: Each preset's stages, cut short so a fit takes seconds; the area step is off because
-#: with it same-seed runs are not bitwise stable (tests/test_fit.py).
+#: Each preset's stages, cut short so a fit takes seconds; the area step and the oblique
+#: shadow bias are off because with either same-seed runs are not bitwise stable (the
+#: parallel sums' rounding differs from run to run; tests/test_fit.py, docs/fit.md step 5).
 SMALL = {"quick": "[[stages]]\nresolution = 8\nsigma_px = 2.0\niterations = 40\nlr = 0.3\n"
                   "[[stages]]\nresolution = 12\nsigma_px = 1.0\niterations = 300\nlr = 0.2\n",
          "default": "[[stages]]\nresolution = 8\nsigma_px = 2.0\niterations = 40\nlr = 0.3\n"
                     "[[stages]]\nresolution = 16\nsigma_px = 1.0\niterations = 300\nlr = 0.2\n"}
-COMMON = ("[reg]\narea_step = 0.0\n[carve]\nresolution = 16\niterations = 2\n"
+COMMON = ("[reg]\narea_step = 0.0\n[model]\nshadow_bias_max_voxels = 0.0\n"
+          "[carve]\nresolution = 16\niterations = 2\n"
           "[score]\nsurface_samples = 5000\niou_lattice = 48\n")
 
 
