@@ -25,7 +25,7 @@ from scipy import ndimage
 from ..cameras import project
 from ..model.grid import DensityGrid
 from ..model.jit import point_array, vector_array
-from .evidence import TrainingError, silent_edits, with_raw
+from .evidence import TrainingError, rounded_px, silent_edits, with_raw
 from .frames import FrameSet
 
 #: A camera ray is inside the outline when the density absorbs more than this share of it.
@@ -50,7 +50,7 @@ class FillReport:
     def to_json(self) -> dict:
         return {"pieces": self.pieces, "filled": self.filled,
                 "filled_fraction": self.filled_fraction,
-                "error_change_px": [round(float(x), 2) for x in self.error_change]}
+                "error_change_px": rounded_px(self.error_change)}
 
 
 def outline_hull(grid: DensityGrid, error: TrainingError, frames: FrameSet) -> np.ndarray:

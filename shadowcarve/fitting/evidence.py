@@ -70,10 +70,15 @@ class PruneReport:
     def to_json(self) -> dict:
         out = {"parts": self.parts, "removed": self.removed,
                "removed_fraction": self.removed_fraction,
-               "error_change_px": [round(float(x), 2) for x in self.error_change]}
+               "error_change_px": rounded_px(self.error_change)}
         if self.layers is not None:
             out["layers"] = self.layers
         return out
+
+
+def rounded_px(changes) -> list[float]:
+    """Error changes in pixels, rounded to hundredths for a run's record."""
+    return [round(float(x), 2) for x in changes]
 
 
 def solid_parts(sigma: np.ndarray, level: float) -> tuple[np.ndarray, int]:
@@ -180,7 +185,7 @@ def prune_unsupported(grid: DensityGrid, level: float, error: TrainingError,
             grid, raw, below, pieces, m, error, base, min_pixels)
         report.layers = {"pieces": m, "removed": removed,
                          "removed_fraction": volume / solid_nodes,
-                         "error_change_px": [round(float(x), 2) for x in changes]}
+                         "error_change_px": rounded_px(changes)}
     return (with_raw(grid, raw) if report.changed else grid), report
 
 
