@@ -119,12 +119,26 @@ def test_missing_and_malformed(tmp_path):
         load_dataset(tmp_path)
 
 
-@pytest.mark.parametrize("kind", ["1-bit", "16-bit"])
-def test_masks_of_other_bit_depths_read_as_8_bit_ones(copy, kind):
-    """A mask saved as a 1-bit or a 16-bit PNG loads as the same mask as the 8-bit one."""
+def _saved_as(mask: np.ndarray, kind: str) -> Image.Image:
+    grey = np.where(mask, 255, 0).astype(np.uint8)
+    if kind == "1-bit":
+        return Image.fromarray(mask)
+    if kind == "16-bit":
+        return Image.fromarray(mask.astype(np.uint16) * 65535)
+    if kind == "palette":  # index 0 white, 1 black: the indices are not the grey levels
+        img = Image.fromarray((~mask).astype(np.uint8), mode="P")
+        img.putpalette([255, 255, 255, 0, 0, 0])
+        return img
+    return Image.fromarray(np.stack([grey, np.full_like(grey, 255)], -1), mode="LA")
+
+
+@pytest.mark.parametrize("kind", ["1-bit", "16-bit", "palette", "grey and alpha"])
+def test_masks_of_other_pixel_formats_read_as_8_bit_ones(copy, kind):
+    """A mask saved as a 1-bit, 16-bit, palette or grey-and-alpha PNG loads as the same
+    mask as the 8-bit grey one."""
     ds = load_dataset(copy)
     path = copy / ds.frames[3].shadow_mask_path
     mask = ds.mask(3)
     assert mask.any() and not mask.all()
-    Image.fromarray(mask if kind == "1-bit" else mask.astype(np.uint16) * 65535).save(path)
+    _saved_as(mask, kind).save(path)
     assert np.array_equal(load_dataset(copy).mask(3), mask)

@@ -105,3 +105,27 @@ def test_pixels_that_see_nothing_change_neither_the_box_nor_the_scores(tmp_path)
     z_holed, sil_holed = view_truth(holed)
     assert not sil_holed[holes].any() and np.array_equal(sil_holed, sil_plain & ~holes)
     np.testing.assert_array_equal(z_holed, z_plain)  # the holes stand at the farthest surface
+
+
+@pytest.mark.parametrize("channels", ["R", "RGB", "RGBA", "Z"])
+def test_z_depth_is_read_from_any_channel_layout(tmp_path, channels):
+    import OpenEXR
+
+    from shadowcarve.data.deepshadow import read_z_depth
+
+    z = np.random.default_rng(0).uniform(1, 2, (5, 7)).astype(np.float32)
+    other = np.zeros_like(z)
+    pixels = {"R": z, "Z": z, "RGB": np.stack([z, other, other], -1),
+              "RGBA": np.stack([z, other, other, other + 1], -1)}[channels]
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with OpenEXR.File(header, {channels: pixels}) as f:
+        f.write(str(tmp_path / "d.exr"))
+    np.testing.assert_array_equal(read_z_depth(tmp_path / "d.exr"), z)
+
+
+def test_zero_and_huge_depths_see_nothing():
+    from shadowcarve.data.images import seen_surface
+
+    z = np.array([[0.0, 2.0, 2.5], [1e10, np.inf, np.nan], [-1.0, 3.0, 2.0]])
+    expected = np.array([[False, True, True], [False, False, False], [False, True, True]])
+    np.testing.assert_array_equal(seen_surface(z), expected)

@@ -41,19 +41,21 @@ MARGIN = 0.1
 
 
 def read_z_depth(path: Path) -> np.ndarray:
-    """The EXR's R channel (or its only channel), float32 (h, w)."""
+    """The EXR's R channel (or else its first channel), float32 (h, w).
+
+    OpenEXR groups R, G, B (and A) into one ``RGB`` or ``RGBA`` channel of shape
+    (h, w, 3 or 4); a lone channel (``R``, ``Z``, ``depth.V``) is (h, w)."""
     import OpenEXR
 
     try:
         with OpenEXR.File(str(path)) as f:
             channels = f.channels()
-            if "RGB" in channels:
-                return np.asarray(channels["RGB"].pixels, np.float32)[..., 0]
-            if "R" in channels:
-                return np.asarray(channels["R"].pixels, np.float32)
-            return np.asarray(next(iter(channels.values())).pixels, np.float32)
+            name = next((c for c in ("RGB", "RGBA", "R") if c in channels), None)
+            pixels = channels[name or next(iter(channels))].pixels
+            z = np.asarray(pixels, np.float32)
     except Exception as exc:  # OpenEXR raises several types for unreadable files
         raise DatasetError(f"cannot read {path}: {exc}") from None
+    return z if z.ndim == 2 else z[..., 0]
 
 
 def _lights(path: Path) -> list[tuple[str, tuple]]:

@@ -24,7 +24,8 @@ def read_gray(path: Path) -> np.ndarray:
     1-bit images read 0 or 255 and 16-bit ones are scaled to 8 bits (so that a threshold
     at the middle grey means the same for all)."""
     with Image.open(path) as img:
-        arr = np.asarray(img)
+        # A palette image's values are indices into its palette: read its grey levels.
+        arr = np.asarray(img.convert("RGBA") if img.mode in ("P", "PA") else img)
     arr = arr if arr.ndim == 2 else arr[..., 0]
     if arr.dtype == bool:
         return np.where(arr, 255, 0).astype(np.uint8)
@@ -70,12 +71,13 @@ BACKGROUND_FACTOR = 100.0
 
 
 def seen_surface(z: np.ndarray) -> np.ndarray:
-    """The pixels of a z-depth map that see a surface (bool, same shape): finite and
-    below ``BACKGROUND_FACTOR`` times the median of the finite ones."""
-    finite = np.isfinite(z)
-    if not finite.any():
-        return finite
-    return finite & (z < BACKGROUND_FACTOR * abs(float(np.median(z[finite]))))
+    """The pixels of a z-depth map that see a surface (bool, same shape): finite, in front
+    of the camera (renderers write 0 as well as huge values where a ray meets nothing)
+    and below ``BACKGROUND_FACTOR`` times the median of the others."""
+    ahead = np.isfinite(z) & (z > 0)
+    if not ahead.any():
+        return ahead
+    return ahead & (z < BACKGROUND_FACTOR * float(np.median(z[ahead])))
 
 
 def write_depth(path: Path, depth: np.ndarray) -> None:
