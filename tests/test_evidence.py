@@ -172,3 +172,21 @@ def test_a_layer_no_mask_needs_is_removed_and_its_leg_kept():
     assert kept.layers["removed"] == 0  # a skirt the masks need stays
     _, off = prune_unsupported(grid, level, error, 1.0, (FLOOR,), 0.0)
     assert off.layers is None and off.removed == 0
+
+
+def test_a_run_is_scored_anew_when_any_edit_changed_its_grid():
+    """The trainer's last evaluation stands for the result only if step 6 changed nothing:
+    a layer removed or a piece filled with no part removed changes the grid too."""
+    from types import SimpleNamespace
+
+    from shadowcarve.fitting.pipeline import unedited_evaluation
+
+    last = {"stage": 0, "step": 5, "time": 1.0, "mask_iou": 0.8, "volumetric_iou": 0.5}
+    trainer = SimpleNamespace(history=SimpleNamespace(evals=[last]),
+                              cfg=SimpleNamespace(stages=[SimpleNamespace(iterations=5)]))
+    kept = {"mask_iou": 0.8, "volumetric_iou": 0.5}
+    assert unedited_evaluation(trainer, {}) == kept  # no edits configured
+    unchanged = {"removed": 0, "layers": {"removed": 0}, "fill": {"filled": 0}, "changed": False}
+    assert unedited_evaluation(trainer, unchanged) == kept
+    for edit in ({"layers": {"removed": 2}}, {"fill": {"filled": 3}}, {"removed": 1}):
+        assert unedited_evaluation(trainer, {**unchanged, **edit, "changed": True}) is None

@@ -342,8 +342,16 @@ def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConf
     last = final_evaluation(trainer)
     if changed and last is not None and "volumetric_iou" in last:
         record["before"] = {k: last[k] for k in ("volumetric_iou", "chamfer", "fscore")}
+    record["changed"] = changed
     trainer.grid = edited
     return record
+
+
+def unedited_evaluation(trainer: Trainer, record: dict) -> dict | None:
+    """The trainer's last evaluation where the edits of :func:`prune` (``record``) changed
+    nothing, so it still describes the grid; else None (the edited grid is evaluated anew:
+    removing no part but a layer, or filling a piece, changes it too)."""
+    return None if record.get("changed") else final_evaluation(trainer)
 
 
 def final_evaluation(trainer: Trainer) -> dict | None:
@@ -368,7 +376,7 @@ def evaluate(state: FitState) -> RunMetrics:
         return evaluate_depth_map(state, out)
     if state.trainer is None:
         return out
-    reuse = final_evaluation(state.trainer) if not state.prune.get("removed") else None
+    reuse = unedited_evaluation(state.trainer, state.prune)
     out.fit = Metrics.from_json(reuse) if reuse is not None else \
         ev.numbers(state.grid, state.mesh)
     out.density_level = ev.level(state.grid)
