@@ -110,7 +110,7 @@ def full_sweep() -> list[tuple[str, str, dict]]:
              for s in (0.25, 0.5, 2.0)]
     runs += [("stages", str(n), both(stage_count(n))) for n in (1, 3, 4)]
     runs += [("views", str(v), {"data": {"views": v}}) for v in (12, 25, 50)]
-    runs += [("image_size", str(s), {"data": {"image_size": s}}) for s in (32, 48, 96, 128)]
+    runs += [("image_size", str(s), {"data": {"image_size": s}}) for s in (32, 48, 64, 96)]
     # 16384 rays per batch is the best preset (the preset=best row).
     runs += [("rays_per_batch", str(b), {"optim": {"rays_per_batch": b}}) for b in (2048, 4096)]
     runs += [("shadow_test", "depth", {"shadow_test": "depth"})]
@@ -132,7 +132,7 @@ def small_sweep(lights: int = 1) -> list[tuple[str, str, dict]]:
     """
     keep = {("base", "default"), ("resolution", "16"), ("resolution", "64"),
             ("iterations", "x0.5"), ("iterations", "x2"), ("image_size", "32"),
-            ("image_size", "96"), ("views", "25"), ("shadow_test", "depth"), ("seed", "1"),
+            ("image_size", "64"), ("views", "25"), ("shadow_test", "depth"), ("seed", "1"),
             ("seed", "2"), ("preset", "quick"), ("preset", "best"), ("stages", "3"),
             ("area_step", "0"), ("supersample", "1")}
     runs = [r for r in full_sweep() if (r[0], r[1]) in keep]

@@ -99,3 +99,11 @@ def test_the_report_says_what_was_filled():
 
     assert "Filled: 3 of 5 pieces" in text(pieces=5, filled=3, filled_fraction=0.2)
     assert "Filled" not in text(pieces=5, filled=0, filled_fraction=0.0)
+
+
+def test_the_report_says_when_the_fit_was_refined_after_the_edits():
+    from shadowcarve.fitting.report import evidence_lines
+
+    refined = {"refined": {"steps": 150, "first": {}}}
+    assert "Refined: 150 more steps" in " ".join(evidence_lines({"prune": refined}))
+    assert "Refined" not in " ".join(evidence_lines({"prune": {"removed": 0}}))

@@ -31,11 +31,14 @@ SMALL_SCORE = {"surface_samples": 5000, "iou_lattice": 48}
 
 
 def shrunk(preset):
-    """A preset with every stage (of both schedules) cut to 2 iterations and small images."""
+    """A preset with every stage (of both schedules) and the refinement after the edits
+    cut to 2 iterations, and small images."""
     base = PRESETS[preset]
     stages = [dict(s.__dict__, iterations=2) for s in base.stages]
     compact = [dict(s.__dict__, iterations=2) for s in base.compact_stages]
+    refine = min(base.evidence.refine_steps, 2)
     return merge(base, {"stages": stages, "compact_stages": compact, "data": {"image_size": 16},
+                        "evidence": {"refine_steps": refine},
                         "optim": {"start": "hull"}, "score": SMALL_SCORE,
                         "carve": {"resolution": 16, "iterations": 2}}, preset)
 
@@ -55,7 +58,9 @@ def test_every_preset_runs(preset, tiny, tmp_path):
     ran = load_toml(tmp_path / "run" / "config.toml")["stages"]
     expected = PRESETS[preset].compact_stages or PRESETS[preset].stages
     assert [s["supersample"] for s in ran] == [s.supersample for s in expected]
-    assert len(written["time"]["stages_s"]) == len(expected)
+    refined = PRESETS[preset].evidence.refine_steps > 0  # a stage's time of its own
+    assert len(written["time"]["stages_s"]) == len(expected) + refined
+    assert ("refined" in written["prune"]) == refined
 
 
 def test_carve_method_and_depth_test(tiny, tmp_path):
@@ -204,20 +209,19 @@ def test_config_precedence(tmp_path):
 
 def test_presets_for_several_lights(tmp_path):
     one, several = resolve("default"), resolve("default", lights=8)
-    assert (one.data.min_image_size, one.reg.area_step, one.model.supersample) == (64, 0.1, 2)
+    assert (one.data.min_image_size, one.reg.area_step, one.model.supersample) == (128, 0.1, 2)
     assert (several.data.min_image_size, several.reg.area_step, several.model.supersample) == \
-        (96, 0.0, 1)
+        (128, 0.0, 1)
     assert one.data.image_size == several.data.image_size == 0  # chosen from the masks
     # One light climbs to 48³; several lights run their own schedule (a long 48³ stage).
     assert several.stages == PRESETS["default"].several_lights_stages != one.stages
     assert [st.resolution for st in one.stages] == [16, 24, 32, 48]
     quick, quick8 = resolve("quick"), resolve("quick", lights=8)
     assert (quick.data.min_image_size, quick8.data.min_image_size, quick8.model.supersample) == \
-        (48, 96, 1)
+        (48, 128, 1)
     changes = difference(several, one)
     assert changes.pop("stages") == [dict(st.__dict__) for st in several.stages]
-    assert changes == {"data.min_image_size": 96, "reg.area_step": 0.0,
-                       "model.supersample": 1, "optim.shadow_tiles": 0.5}
+    assert changes == {"reg.area_step": 0.0, "model.supersample": 1, "optim.shadow_tiles": 0.5}
     assert one.model.shadow_bias_max_voxels == several.model.shadow_bias_max_voxels == 12.0
     assert one.optim.shadow_tiles == 0.0
     assert quick8.stages == quick.stages and quick8.carve == quick.carve
@@ -238,16 +242,16 @@ def test_cli_says_when_the_preset_is_for_several_lights(tiny, tmp_path, capsys):
     several = sphere_dataset(tmp_path / "ring", views=6, size=16)
     assert main(["fit", str(several), "--config", str(toml), "--out", str(tmp_path / "a")]) == 0
     err = capsys.readouterr().err
-    assert "the dataset has 8 lights" in err and "data.min_image_size = 96" in err
+    assert "the dataset has 8 lights" in err and "reg.area_step = 0.0" in err
     assert "model.supersample = 1" in err
     # Six cameras: the start rule decides from the hull; the note says what it chose.
     start = json.loads((tmp_path / "a" / "metrics.json").read_text())["hull"]["start"]
     assert start in ("hull", "empty")
     assert ("the fit started from empty space" in err) == (start == "empty")
-    assert "min_image_size = 96" in (tmp_path / "a" / "config.toml").read_text()
+    assert "area_step = 0.0" in (tmp_path / "a" / "config.toml").read_text()
     assert main(["fit", str(tiny), "--config", str(toml), "--out", str(tmp_path / "b")]) == 0
     assert "the dataset has" not in capsys.readouterr().err
-    assert "min_image_size = 64" in (tmp_path / "b" / "config.toml").read_text()
+    assert "area_step = 0.1" in (tmp_path / "b" / "config.toml").read_text()
 
 
 def _stage_losses(tiny, out, model_supersample: int, stage_supersample: int) -> list:
@@ -410,3 +414,21 @@ def test_depth_map_needs_one_camera(tiny, tmp_path):
     cfg = merge(shrunk("quick"), {"method": "depth_map"}, "test")
     with pytest.raises(DatasetError, match="needs one camera"):
         run_fit(tiny, tmp_path / "run", cfg, renders=False)
+
+
+def test_the_refinement_runs_after_the_edits_and_edits_again(tiny, tmp_path):
+    """``evidence.refine_steps`` more steps of the last stage from the edited grid, then the
+    edits once more: its steps follow the schedule's in the history, and the record keeps
+    the first edits beside the second."""
+    cfg = merge(shrunk("quick"), {"evidence": {"refine_steps": 3}}, "test")
+    metrics = run_fit(tiny, tmp_path / "run", cfg, renders=False)
+    refined = metrics["prune"]["refined"]
+    assert refined["steps"] == 3 and "fill" in refined["first"]
+    assert metrics["prune"]["changed"]  # so the refined grid is scored, not the schedule's end
+    assert "volumetric_iou" in refined["first"]["numbers"]  # the first edits, scored
+    assert "volumetric_iou" in metrics["prune"]["before"]  # and the schedule's end
+    steps = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text()
+             .splitlines() if '"kind": "step"' in line]
+    ran = len(load_toml(tmp_path / "run" / "config.toml")["stages"])
+    assert [s["step"] for s in steps if s["stage"] == ran] == [0, 1, 2]
+    assert len(metrics["time"]["stages_s"]) == ran + 1

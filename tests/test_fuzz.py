@@ -179,7 +179,8 @@ CONFIG_KEYS = {"": ["method", "shadow_test", "seed", "bounds", "bounds_from", "e
                "reg": ["tv", "area_step", "hull", "silhouette"],
                "model": ["supersample", "shadow_bias_voxels", "shadow_bias_max_voxels"],
                "mesh": ["surface_optical_depth", "smooth_pairs"],
-               "evidence": ["prune", "min_pixels_per_frame", "fill"],
+               "evidence": ["prune", "min_pixels_per_frame", "layer_voxels", "fill",
+                            "refine_steps"],
                "score": ["surface_samples", "iou_lattice"]}
 
 

@@ -45,8 +45,8 @@ def test_no_sweep_row_repeats_the_base():
     avt = load("accuracy_vs_time")
     one, several = avt.small_sweep(1), avt.small_sweep(8)
     names = [f"{k}={v}" for k, v, _ in several]
-    assert len(several) == len(one) + 2  # four one-light values replace two rows
-    assert "min_image_size=64" in names and "area_step=0.1" in names
+    assert len(several) == len(one) + 1  # three one-light values replace two rows
+    assert "area_step=0.1" in names
     assert "shadow_tiles=0.0" in names
     assert "area_step=0" not in names
     assert "supersample=2" in names and "supersample=1" not in names

@@ -38,8 +38,9 @@ class DataConfig:
     from ``min_image_size`` up at which at most ``max_thin_fraction`` of the shadow pixels
     lie in parts narrower than two working pixels, so thin legs and rods survive while
     compact objects are fitted at a small size."""
-    min_image_size: int = field(default=64, metadata=_range(1))
-    """Smallest width the automatic choice takes."""
+    min_image_size: int = field(default=128, metadata=_range(1))
+    """Smallest width the automatic choice takes (data narrower than it are used at their
+    own width)."""
     max_thin_fraction: float = field(default=0.25, metadata=_range(0.0, 1.0))
     """Largest share of shadow pixels the automatic choice lets lie in sub-two-pixel parts."""
     holdout_every: int = field(default=10, metadata=_range(0))
@@ -204,6 +205,9 @@ class EvidenceConfig:
     """Then fill, piece by piece by the same rule, the space inside the carved hull that
     the result's own outline encloses from every training camera (``fitting/enclosed.py``):
     where the masks cannot tell a shell from a solid, the result is the solid."""
+    refine_steps: int = field(default=0, metadata=_range(0))
+    """After the edits, this many more steps of the last stage, at its final learning
+    rate, from the edited grid, and then the edits once more. 0: none."""
 
 
 @dataclass(frozen=True)
@@ -350,10 +354,11 @@ PRESETS: dict[str, FitConfig] = {
 
 #: What every preset changes when the dataset has several lights (before the ``--config``
 #: file and the flags, which still override it). Several lights pin the shape down, so
-#: finer images give a finer shape, the surface-area step only biases it, and the grid
-#: can be marched as it is; with one light the step is what keeps the shape solid. The
-#: shadow tiles were chosen on the four-light validation suite (docs/validation.md).
-SEVERAL_LIGHTS = {"data": {"min_image_size": 96}, "reg": {"area_step": 0.0},
+#: finer images give a finer shape (``quick`` too works at 128 px or more), the
+#: surface-area step only biases it, and the grid can be marched as it is; with one light
+#: the step is what keeps the shape solid. The shadow tiles were chosen on the four-light
+#: validation suite (docs/validation.md).
+SEVERAL_LIGHTS = {"data": {"min_image_size": 128}, "reg": {"area_step": 0.0},
                   "model": {"supersample": 1}, "optim": {"shadow_tiles": 0.5}}
 
 

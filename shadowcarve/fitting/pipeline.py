@@ -272,6 +272,8 @@ def fit_density(state: FitState, out=None, resume: bool = False, on_stage=None,
     state.trainer, state.times["stages_s"] = trainer, trainer.history.stage_times
     state.prune = prune(state.evaluator, trainer, frames, cfg) \
         if cfg.evidence.prune or cfg.evidence.fill else {}
+    if cfg.evidence.refine_steps > 0:
+        state.prune = refine_and_prune(state.evaluator, trainer, frames, cfg, state.prune)
     state.grid = trainer.grid
     state.mesh = state.evaluator.mesh(state.grid)
     return state
@@ -339,12 +341,39 @@ def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConf
         allowed = np.ones((grid.res,) * 3, bool) if allowed is None else allowed > 0
         edited, filled = fill_enclosed(edited, level, error, frames, allowed, min_pixels)
         record["fill"], changed = filled.to_json(), changed or filled.filled > 0
-    last = final_evaluation(trainer)
-    if changed and last is not None and "volumetric_iou" in last:
-        record["before"] = {k: last[k] for k in ("volumetric_iou", "chamfer", "fscore")}
+    before = schedule_end_numbers(trainer)
+    if changed and before:
+        record["before"] = before
     record["changed"] = changed
     trainer.grid = edited
     return record
+
+
+def refine_and_prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet,
+                     cfg: FitConfig, first: dict) -> dict:
+    """``evidence.refine_steps`` more steps from the grid :func:`prune` edited (``first``
+    is its record), then :func:`prune` again; the record of both, with the first edits'
+    numbers when there is a ground truth."""
+    first = {k: v for k, v in first.items() if k != "before"}
+    if evaluator.gt is not None:
+        first["numbers"] = evaluator.numbers(trainer.grid, evaluator.mesh(trainer.grid)).to_json()
+    trainer.refine(cfg.evidence.refine_steps)
+    record = prune(evaluator, trainer, frames, cfg)
+    record["refined"] = {"steps": cfg.evidence.refine_steps, "first": first}
+    before = schedule_end_numbers(trainer)  # the refinement does not evaluate: still the end
+    if before:
+        record["before"] = before
+    record["changed"] = True  # the refinement changed the grid, whatever the edits did
+    return record
+
+
+def schedule_end_numbers(trainer: Trainer) -> dict:
+    """The geometry numbers of the trainer's last evaluation, at the end of its schedule
+    (empty without a ground truth)."""
+    last = final_evaluation(trainer)
+    if last is None or "volumetric_iou" not in last:
+        return {}
+    return {k: last[k] for k in ("volumetric_iou", "chamfer", "fscore")}
 
 
 def unedited_evaluation(trainer: Trainer, record: dict) -> dict | None:

@@ -131,6 +131,10 @@ def evidence_lines(metrics: dict) -> list[str]:
                      f"{100 * fill['filled_fraction']:.1f} % of the solid's) changed no "
                      "training mask: the masks cannot tell a shell from a solid there, and "
                      "the result is the solid.")
+    refined = (prune or {}).get("refined") or {}
+    if refined:
+        lines.append(f"Refined: {refined['steps']} more steps of the last stage from the edited "
+                     "grid, then the edits above again on their result (docs/fit.md step 6).")
     und = metrics.get("undetermined")
     if und:
         share = 100 * und["fraction"]

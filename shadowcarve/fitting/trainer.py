@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import drjit as dr
@@ -416,9 +416,20 @@ class Trainer:
             self.adam = self.adam.resampled(self.grid.res, stage.resolution)
             self.grid = self.grid.upsampled(stage.resolution)
 
-    def run_stage(self, k: int, on_step=None) -> None:
-        stage = self.cfg.stages[k]
-        self.start_stage(k)
+    def refine(self, iterations: int, on_step=None) -> None:
+        """``iterations`` more steps of the last stage at its final learning rate, from the
+        grid as it is (after edits to it); not a stage of the schedule."""
+        last = self.cfg.stages[-1]
+        lr = last.lr * self.cfg.optim.lr_decay
+        stage = replace(last, iterations=iterations, lr=lr)
+        self.run_stage(len(self.cfg.stages), on_step, stage)
+
+    def run_stage(self, k: int, on_step=None, stage: Stage | None = None) -> None:
+        """Stage ``k`` of the schedule (or ``stage``, run after the schedule as ``k``)."""
+        scheduled = stage is None
+        stage = self.cfg.stages[k] if scheduled else stage
+        if scheduled:
+            self.start_stage(k)
         stage_start = time.perf_counter()
         eval_at_start = self.history.eval_s
         rng = np.random.default_rng([self.cfg.seed, k])
@@ -426,7 +437,8 @@ class Trainer:
         model = ShadowModel(self.lights, self.receivers, self.bounds,
                             shadow_config(self.cfg, stage))
         if stage.sigma_px not in self._targets:  # this stage's and all later ones' at once
-            self._targets = self.frames.targets_for(s.sigma_px for s in self.cfg.stages[k:])
+            self._targets = self.frames.targets_for(
+                [s.sigma_px for s in self.cfg.stages[k:]] or [stage.sigma_px])
         targets = float_array(self._targets[stage.sigma_px])
         allowed_nodes = self.allowed(stage.resolution)
         occupancy = self.occupancy(allowed_nodes)
@@ -449,8 +461,9 @@ class Trainer:
                 self.evaluate_now(k, i + 1)
         evaluating = self.history.eval_s - eval_at_start
         self.history.stage_times.append(time.perf_counter() - stage_start - evaluating)
-        self.stages_done = k + 1
-        self.evaluate_now(k, stage.iterations)
+        if scheduled:
+            self.stages_done = k + 1
+            self.evaluate_now(k, stage.iterations)
 
     def elapsed(self) -> float:
         """Training seconds since the start, evaluation left out."""
