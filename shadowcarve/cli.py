@@ -336,6 +336,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def one_line(text: str) -> str:
+    """``text`` with each character that would break it across lines or not print (a
+    control character in a path read from a user's file) written as its escape."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit status."""
     parser = build_parser()
@@ -352,7 +358,7 @@ def main(argv: list[str] | None = None) -> int:
         init(args.device)
         return args.func(args)
     except ShadowcarveError as exc:
-        print(f"shadowcarve: error: {exc}", file=sys.stderr)
+        print(f"shadowcarve: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("shadowcarve: interrupted", file=sys.stderr)

@@ -22,6 +22,14 @@ def test_bad_scene_is_one_line_and_exit_2(tmp_path, capsys):
     assert err.startswith("shadowcarve: error:") and err.count("\n") == 1
 
 
+def test_an_error_naming_a_control_character_stays_one_line(tmp_path, capsys):
+    """A path with a record separator or a newline in it (a fuzzed transforms.json) is
+    written escaped, so the error is still one line."""
+    assert main(["synth", str(tmp_path / "a\x1eb\nc.xml")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and len(err.splitlines()) == 1 and "a\\x1eb\\nc" in err
+
+
 def test_console_script_runs_as_a_module():
     done = subprocess.run([sys.executable, "-m", "shadowcarve", "--version"],
                           capture_output=True, text=True, check=True)
