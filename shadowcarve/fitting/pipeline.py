@@ -320,22 +320,24 @@ def light_positions(lights, bounds: Bounds) -> np.ndarray:
                     np.float64)
 
 
-def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConfig) -> dict:
+def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConfig,
+          changed: bool = False) -> dict:
     """Replace the trainer's grid by one without its unsupported parts and layers on the
     receivers (``fitting/evidence.py``), then with the space its outlines enclose filled
-    where the masks allow (``fitting/enclosed.py``), and return a record of what changed;
-    with a ground truth the record also has the unedited mesh's geometry numbers, so every
-    run shows what the edits changed."""
+    where the masks allow (``fitting/enclosed.py``), and return a record of what changed
+    (``changed``: the grid already differs from the schedule's end); with a ground truth
+    the record also has the schedule's end numbers, so every run shows what the edits
+    changed."""
     grid = trainer.grid
     error = TrainingError(evaluator.model(), frames, marched_factor(cfg), cfg.model.sparse)
     min_pixels = cfg.evidence.min_pixels_per_frame * error.frames
     level = evaluator.level(grid)
-    edited, record, changed = grid, {}, False
+    edited, record = grid, {}
     if cfg.evidence.prune:
         edited, report = prune_unsupported(grid, level, error, min_pixels,
                                            tuple(evaluator.dataset.receivers),
                                            cfg.evidence.layer_voxels)
-        record, changed = report.to_json(), report.changed
+        record, changed = report.to_json(), changed or report.changed
     if cfg.evidence.fill:
         allowed = trainer.allowed(grid.res)
         allowed = np.ones((grid.res,) * 3, bool) if allowed is None else allowed > 0
@@ -358,12 +360,10 @@ def refine_and_prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet,
     if evaluator.gt is not None:
         first["numbers"] = evaluator.numbers(trainer.grid, evaluator.mesh(trainer.grid)).to_json()
     trainer.refine(cfg.evidence.refine_steps)
-    record = prune(evaluator, trainer, frames, cfg)
+    # The refinement changed the grid, whatever the second edits do (it does not evaluate,
+    # so the trainer's last evaluation is still the schedule's end).
+    record = prune(evaluator, trainer, frames, cfg, changed=True)
     record["refined"] = {"steps": cfg.evidence.refine_steps, "first": first}
-    before = schedule_end_numbers(trainer)  # the refinement does not evaluate: still the end
-    if before:
-        record["before"] = before
-    record["changed"] = True  # the refinement changed the grid, whatever the edits did
     return record
 
 
