@@ -32,7 +32,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 import tomli_w
 
-from shadowcarve.fitting.config import PRESETS, resolve, to_dict
+from shadowcarve.fitting.configfile import to_dict
+from shadowcarve.fitting.presets import PRESETS, resolve
 from shadowcarve.sweep import add_ray_argument, fit_in_process, run_jobs
 
 
@@ -126,7 +127,7 @@ def full_sweep() -> list[tuple[str, str, dict]]:
 def small_sweep(lights: int = 1) -> list[tuple[str, str, dict]]:
     """The sweep for the other scenes: the knobs that mattered on the bunny.
 
-    With several lights the preset already has ``fitting.config.SEVERAL_LIGHTS``'s values,
+    With several lights the preset already has ``fitting.presets.SEVERAL_LIGHTS``'s values,
     so those rows would repeat the base: they become the one-light values instead (the
     difference between the preset and its several-light resolution).
     """
@@ -138,7 +139,8 @@ def small_sweep(lights: int = 1) -> list[tuple[str, str, dict]]:
     runs = [r for r in full_sweep() if (r[0], r[1]) in keep]
     if lights > 1:
         # The preset already has the several-light values: try the one-light ones instead.
-        from shadowcarve.fitting.config import PRESETS, difference, resolve
+        from shadowcarve.fitting.configfile import difference
+        from shadowcarve.fitting.presets import PRESETS, resolve
 
         # (the schedule is not among them: the `stages` rows change it)
         one_light = {key: value for key, value in

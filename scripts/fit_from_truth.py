@@ -59,8 +59,8 @@ def main() -> int:
 
     from shadowcarve.data.dataset import load_dataset
     from shadowcarve.fitting import trainer
-    from shadowcarve.fitting.config import resolve
     from shadowcarve.fitting.pipeline import run_fit
+    from shadowcarve.fitting.presets import resolve
 
     ds = load_dataset(args.data)
     if args.start == "truth":

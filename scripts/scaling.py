@@ -42,7 +42,7 @@ from shadowcarve.backend import init
 init("cpu")
 from shadowcarve.data.dataset import load_dataset
 from shadowcarve.fitting.carve import carve
-from shadowcarve.fitting.config import FitConfig, ModelConfig, Stage, DataConfig
+from shadowcarve.fitting.config import DataConfig, FitConfig, ModelConfig, Stage
 from shadowcarve.fitting.frames import load_frames
 from shadowcarve.fitting.trainer import Trainer
 root, res, steps, image = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])

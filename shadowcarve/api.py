@@ -107,8 +107,8 @@ def fit(source, out=None, preset: str | None = None, config=None, overrides: dic
     """
     _ensure_backend()
     from .errors import ShadowcarveError
-    from .fitting.config import resolve
     from .fitting.pipeline import run_fit
+    from .fitting.presets import resolve
     from .fitting.runs import run_config
 
     if resume and out is None:

@@ -84,9 +84,10 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
     from .data.cache import resolve_dataset
     from .data.dataset import load_dataset
-    from .fitting.config import PRESETS, difference, resolve
+    from .fitting.configfile import difference
     from .fitting.methods import METHOD_NAMES, candidate_methods, dataset_cameras
     from .fitting.pipeline import run_fit
+    from .fitting.presets import PRESETS, resolve
     from .fitting.report import format_metric
     from .fitting.runs import run_config
 
@@ -122,7 +123,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
                      for k, v in changes.items()}
             print(f"note: the dataset has {lights} lights, so preset {preset!r} fits with "
                   + ", ".join(f"{k} = {v}" for k, v in shown.items())
-                  + " (fitting.config.SEVERAL_LIGHTS, several_lights_stages; --config overrides "
+                  + " (fitting.presets.SEVERAL_LIGHTS, several_lights_stages; --config overrides "
                   "them)", file=sys.stderr)
     from .api import _fresh_run_dir
 

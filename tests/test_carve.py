@@ -94,9 +94,9 @@ def plate(tmp_path_factory):
 def test_a_hull_that_misses_the_shadows_is_carved_again(plate):
     """The shadow-volume start carves a plate lit on top away (its shadowed floor is seen
     lit, through it); the hull check notices and carving from the full box keeps it."""
-    from shadowcarve.fitting.config import resolve
     from shadowcarve.fitting.evaluate import Evaluator
     from shadowcarve.fitting.pipeline import checked_hull, choose_bounds
+    from shadowcarve.fitting.presets import resolve
 
     cfg = resolve("default", lights=len(plate.lights))
     frames = load_frames(plate, 64, 10)

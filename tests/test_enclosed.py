@@ -36,8 +36,9 @@ def _inside():
 def setting(tiny):
     """The tiny dataset's frames and a training error on them."""
     from shadowcarve.data.dataset import load_dataset
-    from shadowcarve.fitting.config import PRESETS, shadow_config
+    from shadowcarve.fitting.config import shadow_config
     from shadowcarve.fitting.frames import load_frames
+    from shadowcarve.fitting.presets import PRESETS
     from shadowcarve.model.shadow import ShadowModel
 
     ds = load_dataset(tiny)

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from shadowcarve.elements import Bounds, Receiver
-from shadowcarve.fitting.config import PRESETS, merge, resolve, schedule_for
+from shadowcarve.fitting.config import schedule_for
+from shadowcarve.fitting.configfile import merge
 from shadowcarve.fitting.evidence import (
     prune_unsupported,
     receiver_layers,
@@ -14,6 +15,7 @@ from shadowcarve.fitting.evidence import (
     undetermined,
 )
 from shadowcarve.fitting.frames import compact_masks, thin_fraction, working_width
+from shadowcarve.fitting.presets import PRESETS, resolve
 from shadowcarve.model.grid import DensityGrid
 
 BOX = Bounds((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
@@ -110,13 +112,55 @@ def test_the_compact_schedule_runs_where_the_masks_are_compact_and_it_is_cheaper
     assert own.compact_stages == () and schedule_for(own, True).stages == own.stages
 
 
+def test_a_node_spacing_covers_focal_times_spacing_over_depth_pixels():
+    from types import SimpleNamespace
+
+    from shadowcarve.cameras import Intrinsics, look_at
+    from shadowcarve.fitting.frames import voxel_footprint
+
+    toward = look_at((0.0, 0.0, 3.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+    away = look_at((0.0, 0.0, 3.0), (0.0, 0.0, 6.0), (0.0, 1.0, 0.0))
+    # Working images of 64 px, the data's own 128 px: the footprint is in the data's pixels.
+    frames = SimpleNamespace(intrinsics=Intrinsics(64, 64, 32.0, 32.0, 32.0, 32.0),
+                             full_size=(128, 128), cameras=np.stack([toward, away]))
+    lo, hi = (-0.5, -0.5, -0.5), (0.5, 0.5, 0.5)
+    assert np.isclose(voxel_footprint(frames, lo, hi, 10), 64.0 * 0.1 / 3.0)
+    frames.cameras = away[None]
+    assert voxel_footprint(frames, lo, hi, 10) == 0.0  # no camera faces the box
+
+
+def test_the_compact_test_asks_the_compact_schedules_grid_not_the_image():
+    from types import SimpleNamespace
+
+    from shadowcarve.cameras import Intrinsics, look_at
+    from shadowcarve.fitting.pipeline import marched_as_grid_keeps
+
+    masks = np.zeros((2, 128, 128), bool)
+    masks[:, 40:70, 40:70] = True
+    masks[:, 10:120, 100:102] = masks[:, 10:120, 110:112] = masks[:, 10:120, 118:120] = True
+    frames = SimpleNamespace(intrinsics=Intrinsics(128, 128, 64.0, 64.0, 64.0, 64.0),
+                             full_size=(128, 128), full_masks=masks,
+                             cameras=look_at((0.0, 0.0, 3.0), (0.0, 0.0, 0.0),
+                                             (0.0, 1.0, 0.0))[None])
+    box = Bounds((-0.5, -0.5, -0.5), (0.5, 0.5, 0.5))
+    cfg = PRESETS["default"]
+    # 48 nodes across the box: a spacing is 0.44 px, so 2-px legs are four of them.
+    assert marched_as_grid_keeps(frames, box, cfg)
+    # 10 nodes: a spacing is 2.1 px and the legs fall below two of them.
+    coarse = merge(cfg, {"compact_stages": [dict(s.__dict__, resolution=10)
+                                            for s in cfg.compact_stages]}, "test")
+    assert not marched_as_grid_keeps(frames, box, coarse)
+    assert not marched_as_grid_keeps(frames, box, merge(cfg, {"compact_stages": []}, "test"))
+
+
 def test_shadow_recall_tells_a_hull_that_misses_the_object(tiny):
     """An empty hull casts none of the observed shadows; the full box casts them all."""
     from shadowcarve.data.dataset import load_dataset
-    from shadowcarve.fitting.config import PRESETS, shadow_config
+    from shadowcarve.fitting.config import shadow_config
     from shadowcarve.fitting.evidence import TrainingError
     from shadowcarve.fitting.frames import load_frames
     from shadowcarve.fitting.pipeline import hull_grid
+    from shadowcarve.fitting.presets import PRESETS
     from shadowcarve.model.shadow import ShadowModel
 
     ds = load_dataset(tiny)

@@ -109,7 +109,8 @@ def test_falling_bias_clears_a_grazing_lit_face(variant):
 
 def test_the_rule_reaches_the_model_and_is_checked():
     from shadowcarve.errors import ShadowcarveError
-    from shadowcarve.fitting.config import resolve, shadow_config
+    from shadowcarve.fitting.config import shadow_config
+    from shadowcarve.fitting.presets import resolve
 
     cfg = resolve("default", flags={"model": {"shadow_bias_rule": "falling"}})
     assert shadow_config(cfg).shadow_bias_rule == "falling"

@@ -11,17 +11,11 @@ import trimesh
 from shadowcarve.cli import main
 from shadowcarve.elements import Bounds
 from shadowcarve.errors import DatasetError, ShadowcarveError
-from shadowcarve.fitting.config import (
-    PRESETS,
-    difference,
-    load_toml,
-    marched_factor,
-    merge,
-    resolve,
-    shadow_config,
-)
+from shadowcarve.fitting.config import marched_factor, shadow_config
+from shadowcarve.fitting.configfile import difference, load_toml, merge
 from shadowcarve.fitting.mesh import SURFACE_OPTICAL_DEPTH, extract
 from shadowcarve.fitting.pipeline import run_fit
+from shadowcarve.fitting.presets import PRESETS, resolve
 
 from .conftest import sphere_dataset
 
@@ -400,7 +394,7 @@ def test_ints_are_taken_where_floats_are_expected():
 
 
 def test_depth_map_settings_survive_the_run_folder(tmp_path):
-    from shadowcarve.fitting.config import load_toml, save_toml
+    from shadowcarve.fitting.configfile import load_toml, save_toml
 
     stages = [{"node_px": 4.0, "iterations": 7, "tau": 0.1, "sigma_px": 1.0, "samples": 32}]
     cfg = merge(PRESETS["quick"], {"method": "depth_map", "depth_map": {"stages": stages}},

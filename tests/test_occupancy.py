@@ -266,8 +266,9 @@ def test_a_sparse_fit_is_the_dense_fit(tmp_path):
     while the sparse one marched a part of the cells."""
     import json
 
-    from shadowcarve.fitting.config import PRESETS, merge
+    from shadowcarve.fitting.configfile import merge
     from shadowcarve.fitting.pipeline import run_fit
+    from shadowcarve.fitting.presets import PRESETS
 
     from .conftest import sphere_dataset
     from .test_fit import SMALL_SCORE

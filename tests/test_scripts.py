@@ -29,7 +29,8 @@ def test_pareto_keeps_only_runs_nothing_beats():
 
 
 def test_every_sweep_configuration_is_a_valid_config():
-    from shadowcarve.fitting.config import PRESETS, merge
+    from shadowcarve.fitting.configfile import merge
+    from shadowcarve.fitting.presets import PRESETS
 
     avt = load("accuracy_vs_time")
     for knob, value, overrides in avt.full_sweep() + avt.quick_sweep():
@@ -40,7 +41,8 @@ def test_no_sweep_row_repeats_the_base():
     """With several lights the default has SEVERAL_LIGHTS's values, so those rows would
     repeat the base; they become the one-light values, and every row differs. With one
     light every row of the full sweep differs too."""
-    from shadowcarve.fitting.config import merge, resolve, to_dict
+    from shadowcarve.fitting.configfile import merge, to_dict
+    from shadowcarve.fitting.presets import resolve
 
     avt = load("accuracy_vs_time")
     one, several = avt.small_sweep(1), avt.small_sweep(8)

@@ -110,7 +110,8 @@ def test_shadow_gradients_through_the_marched_grid():
     the bias is that of the unperturbed grid."""
     import mitsuba as mi
 
-    from shadowcarve.fitting.config import resolve, shadow_config
+    from shadowcarve.fitting.config import shadow_config
+    from shadowcarve.fitting.presets import resolve
 
     res = 4
     grid = DensityGrid(BOUNDS, res)

@@ -1,24 +1,18 @@
-"""Configuration of a fit: one small dataclass per stage of the pipeline, and presets.
+"""Configuration of a fit: one small dataclass per stage of the pipeline, and the
+settings derived from it (the schedule a fit runs, its marched grid, its shadow model).
 
-Precedence: keyword overrides (the CLI's flags) beat a ``--config`` TOML file, which
-beats the preset with its adaptation to the dataset (:data:`SEVERAL_LIGHTS`). The exact
-configuration used is written to ``RUN/config.toml``, and a resumed run reads it back.
-Every value is checked against its field's type and range (:func:`check`). Measured
-effects of the settings are in docs/fit.md, not here.
+The presets and how a configuration is resolved are in :mod:`.presets`; reading, checking
+and writing TOML in :mod:`.configfile`. Every field carries its allowed range or choices
+in its metadata, which :func:`.configfile.merge` checks. Measured effects of the settings
+are in docs/fit.md, not here.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import typing
 from dataclasses import dataclass, field
-from pathlib import Path
 
-import tomli_w
-
-from ..errors import ShadowcarveError
 from ..model.shadow import BIAS_RULES, ShadowConfig
-from ..tomlfile import read_toml
 from .mesh import SURFACE_OPTICAL_DEPTH
 from .metrics import IOU_LATTICE, SURFACE_SAMPLES
 
@@ -42,7 +36,8 @@ class DataConfig:
     """Smallest width the automatic choice takes (data narrower than it are used at their
     own width)."""
     max_thin_fraction: float = field(default=0.25, metadata=_range(0.0, 1.0))
-    """Largest share of shadow pixels the automatic choice lets lie in sub-two-pixel parts."""
+    """Largest share of shadow pixels the automatic choice lets lie in sub-two-pixel parts
+    (and the compact schedule's test in parts under two of its node spacings)."""
     holdout_every: int = field(default=10, metadata=_range(0))
     """Every n-th camera (all its frames) is held out for evaluation; 0 holds out none."""
     views: int = field(default=0, metadata=_range(0))
@@ -316,9 +311,10 @@ class FitConfig:
     """The coarse-to-fine schedule."""
     compact_stages: tuple[Stage, ...] = ()
     """A cheaper schedule run instead of ``stages`` where the masks are compact (at most
-    ``data.max_thin_fraction`` of their shadow pixels in parts narrower than two pixels
-    at ``data.min_image_size``: no legs, rods or wires that marching the grid as it is
-    would lose) and it marches some stage coarser than ``model.supersample``
+    ``data.max_thin_fraction`` of their shadow pixels in parts narrower than two node
+    spacings of its finest grid as the cameras see it: no legs, rods or wires that
+    marching the grid as it is would lose; ``pipeline.marched_as_grid_keeps``) and it
+    marches some stage coarser than ``model.supersample``
     (:func:`schedule_for`); empty: always ``stages``. Setting ``stages`` in a config file
     drops it unless the file sets it too."""
     several_lights_stages: tuple[Stage, ...] = ()
@@ -328,38 +324,6 @@ class FitConfig:
     eval_every: int = field(default=0, metadata=_range(0))
     """Also evaluate every n steps within a stage (anytime curves); 0: only at the end of
     each stage. Evaluation time is not counted in the recorded training time."""
-
-
-# quick: a short 32^3 finish on 48 px images; default: refined in steps of at most 1.5x
-# per axis, the target's blur shrinking with the voxel (sigma * res = 48), where the masks
-# are compact marched as the grid is, which the validation suite prefers with one light;
-# with several lights a long 48^3 stage straight after 16^3 (a short finer stage ends
-# below where it started: upsampling first costs mask agreement); best: that schedule
-# with twice the rays per step (docs/fit.md, presets).
-_DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(48, 1.0, 600, 0.2))
-_CLIMB_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(24, 2.0, 150, 0.25),
-                 Stage(32, 1.5, 150, 0.2), Stage(48, 1.0, 450, 0.2))
-_COMPACT_STAGES = (Stage(16, 3.0, 150, 0.3, supersample=1),
-                   Stage(24, 2.0, 150, 0.25, supersample=1),
-                   Stage(32, 1.5, 150, 0.2, supersample=1),
-                   Stage(48, 1.0, 300, 0.2, supersample=1),
-                   Stage(48, 1.0, 150, 0.15, supersample=1))
-PRESETS: dict[str, FitConfig] = {
-    "quick": FitConfig(data=DataConfig(min_image_size=48),
-                       stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),
-    "default": FitConfig(stages=_CLIMB_STAGES, compact_stages=_COMPACT_STAGES,
-                         several_lights_stages=_DEFAULT_STAGES),
-    "best": FitConfig(optim=OptimConfig(rays_per_batch=16384), stages=_DEFAULT_STAGES),
-}
-
-#: What every preset changes when the dataset has several lights (before the ``--config``
-#: file and the flags, which still override it). Several lights pin the shape down, so
-#: finer images give a finer shape (``quick`` too works at 128 px or more), the
-#: surface-area step only biases it, and the grid can be marched as it is; with one light
-#: the step is what keeps the shape solid. The shadow tiles were chosen on the four-light
-#: validation suite (docs/validation.md).
-SEVERAL_LIGHTS = {"data": {"min_image_size": 128}, "reg": {"area_step": 0.0},
-                  "model": {"supersample": 1}, "optim": {"shadow_tiles": 0.5}}
 
 
 def schedule_for(cfg: FitConfig, compact: bool) -> FitConfig:
@@ -402,142 +366,3 @@ def shadow_config(cfg: FitConfig, stage: Stage | None = None):
                         shadow_bias_rule=cfg.model.shadow_bias_rule,
                         normal_blur_nodes=cfg.model.normal_blur_nodes,
                         light_res_factor=base.light_res_factor / f)
-
-
-def difference(cfg: FitConfig, base: FitConfig) -> dict:
-    """The settings where ``cfg`` differs from ``base``, as ``{"table.key": value}``."""
-    def flat(d, prefix=""):
-        out = {}
-        for key, value in d.items():
-            if isinstance(value, dict):
-                out.update(flat(value, f"{prefix}{key}."))
-            else:
-                out[f"{prefix}{key}"] = value
-        return out
-
-    a, b = flat(to_dict(cfg)), flat(to_dict(base))
-    return {k: v for k, v in a.items() if b.get(k) != v}
-
-
-def _check_value(name: str, value, kind, meta) -> object:
-    """``value`` converted to ``kind`` (int -> float allowed), or a ValueError naming it."""
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    if kind in (int, float, str, bool) and (type(value) is not kind):
-        raise ValueError(f"{name} must be {kind.__name__}, not {type(value).__name__} "
-                         f"{value!r}")
-    if meta.get("choices") is not None and value not in meta["choices"]:
-        raise ValueError(f"{name} must be one of {list(meta['choices'])}, not {value!r}")
-    if meta.get("lo") is not None and value < meta["lo"]:
-        raise ValueError(f"{name} must be >= {meta['lo']}, not {value!r}")
-    if meta.get("hi") is not None and value > meta["hi"]:
-        raise ValueError(f"{name} must be <= {meta['hi']}, not {value!r}")
-    return value
-
-
-def _from_dict(cls, data, where: str):
-    """Build a dataclass from a dict: unknown keys, wrong types and values out of range
-    are one-line errors naming the key."""
-    if not isinstance(data, dict):
-        raise ValueError(f"{where} must be a table, not {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    names = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = set(data) - set(names)
-    if unknown:
-        raise ValueError(f"unknown key(s) {sorted(unknown)} in {where}; known: {sorted(names)}")
-    values = {}
-    for key, value in data.items():
-        kind, name = hints[key], f"{where}.{key}" if where else key
-        if dataclasses.is_dataclass(kind):
-            values[key] = _from_dict(kind, value, name)
-        elif typing.get_origin(kind) is tuple and dataclasses.is_dataclass(typing.get_args(kind)[0]):
-            if not isinstance(value, (list, tuple)):
-                raise ValueError(f"{name} must be a list of tables")
-            item = typing.get_args(kind)[0]
-            values[key] = tuple(_from_dict(item, s, f"{name}[{i}]") for i, s in enumerate(value))
-        elif key == "bounds":
-            values[key] = _check_bounds(name, value)
-        else:
-            values[key] = _check_value(name, value, kind, names[key].metadata)
-    missing = [f.name for f in dataclasses.fields(cls) if f.name not in values
-               and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
-    if missing:
-        raise ValueError(f"{where} needs {missing}")
-    return cls(**values)
-
-
-def _check_bounds(name: str, value):
-    """``value`` as checked ``Bounds`` lists (the dataset's own rule), or a ValueError."""
-    if value is None:
-        return None
-    from ..elements import Bounds
-
-    if isinstance(value, (list, tuple)) and any(
-            isinstance(x, bool) for c in value if isinstance(c, (list, tuple)) for x in c):
-        raise ValueError(f"{name} must hold numbers, not booleans")
-    try:
-        return Bounds.from_json(value).to_json()
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be [[xmin, ymin, zmin], [xmax, ymax, zmax]] with "
-                         f"min < max ({exc})") from None
-
-
-def merge(base: FitConfig, overrides: dict, where: str) -> FitConfig:
-    """``base`` with the (nested) keys of ``overrides`` replaced; checked."""
-    merged = to_dict(base)
-    for other in ("compact_stages", "several_lights_stages"):
-        if "stages" in overrides and other not in overrides:
-            merged[other] = []  # a schedule of one's own replaces every schedule
-    for key, value in overrides.items():
-        if isinstance(value, dict) and isinstance(merged.get(key), dict):
-            merged[key] = {**merged[key], **value}
-        else:
-            merged[key] = value
-    try:
-        cfg = _from_dict(FitConfig, merged, "")
-        if cfg.method in ("auto", "fit") and not cfg.stages:
-            raise ValueError("a fit needs at least one stage")
-        return cfg
-    except (TypeError, ValueError) as exc:
-        raise ShadowcarveError(f"{where}: {exc}") from None
-
-
-def to_dict(cfg) -> dict:
-    """Plain dict of a config (TOML-ready: no None values)."""
-    def clean(x):
-        if isinstance(x, dict):
-            return {k: clean(v) for k, v in x.items() if v is not None}
-        if isinstance(x, (list, tuple)):
-            return [clean(v) for v in x]
-        return x
-
-    return clean(dataclasses.asdict(cfg))
-
-
-def load_toml(path) -> dict:
-    if not Path(path).is_file():
-        raise ShadowcarveError(f"config file {path} does not exist")
-    return read_toml(path, ShadowcarveError)
-
-
-def save_toml(cfg: FitConfig, path) -> None:
-    Path(path).write_text(tomli_w.dumps(to_dict(cfg)))
-
-
-def resolve(preset: str, config_file=None, flags: dict | None = None,
-            lights: int = 1) -> FitConfig:
-    """The preset (with :data:`SEVERAL_LIGHTS` when the dataset has ``lights`` > 1), then
-    the TOML file, then the flags; with several lights ``several_lights_stages``, where
-    set, is the schedule run."""
-    if preset not in PRESETS:
-        raise ShadowcarveError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
-    cfg = PRESETS[preset]
-    if lights > 1:
-        cfg = merge(cfg, SEVERAL_LIGHTS, f"preset {preset!r} for several lights")
-    if config_file is not None:
-        cfg = merge(cfg, load_toml(config_file), str(config_file))
-    if flags:
-        cfg = merge(cfg, flags, "command line")
-    if lights > 1 and cfg.several_lights_stages:
-        cfg = dataclasses.replace(cfg, stages=cfg.several_lights_stages)
-    return cfg

@@ -133,11 +133,26 @@ def thin_fraction(masks: np.ndarray, width: int) -> float:
     return lost / max(int(masks.sum()), 1)
 
 
-def compact_masks(masks: np.ndarray, min_width: int, max_thin: float) -> bool:
+def compact_masks(masks: np.ndarray, width: float, max_thin: float) -> bool:
     """Whether at most ``max_thin`` of the shadow pixels of ``masks`` (bool (F, H, W); a
     sample of the frames is enough) lie in parts narrower than two pixels of an image
-    ``min_width`` wide: no legs, rods or wires that a coarse working image or march loses."""
-    return thin_fraction(masks, min_width) <= max_thin
+    ``width`` wide: no legs, rods or wires that a coarse image or march loses."""
+    return thin_fraction(masks, width) <= max_thin
+
+
+def voxel_footprint(frames: FrameSet, lo, hi, resolution: int) -> float:
+    """Width in pixels of the dataset's masks that one node spacing of a grid of
+    ``resolution`` nodes per axis over the box ``lo``..``hi`` covers at the box's centre:
+    the median over the cameras in front of it (0 if none is). The spacing is the
+    geometric mean of the three axes'."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    spacing = float(np.prod(hi - lo)) ** (1.0 / 3.0) / resolution
+    focal = frames.intrinsics.fl_x * frames.full_size[0] / frames.intrinsics.w
+    centre = 0.5 * (lo + hi)
+    # OpenGL cameras look along their -z axis.
+    depth = -np.einsum("cj,cj->c", frames.cameras[:, :3, 2], centre - frames.cameras[:, :3, 3])
+    depth = depth[depth > 0]
+    return float(np.median(focal * spacing / depth)) if depth.size else 0.0
 
 
 def mask_sample(masks: np.ndarray) -> np.ndarray:

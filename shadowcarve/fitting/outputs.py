@@ -10,7 +10,8 @@ import numpy as np
 from ..files import write_atomic
 from ..scene.meshes import write_mesh_atomic
 from . import report
-from .config import marched_factor, save_toml
+from .config import marched_factor
+from .configfile import save_toml
 from .evaluate import RunMetrics, predict_frame, predict_frames
 from .evidence import undetermined
 from .methods import view_sources

@@ -25,12 +25,13 @@ from ..elements import Bounds
 from ..errors import DatasetError
 from ..model.grid import DensityGrid
 from .carve import OPAQUE_PER_VOXEL, carve
-from .config import FitConfig, marched_factor, save_toml, schedule_for
+from .config import FitConfig, marched_factor, schedule_for
+from .configfile import save_toml
 from .depth_map import DepthMapResult, as_density, fit_depth_map, mesh_of, nearest_resampled
 from .enclosed import fill_enclosed
 from .evaluate import Evaluator, Metrics, RunMetrics, heldout_metrics
 from .evidence import TrainingError, prune_unsupported, undetermined
-from .frames import FrameSet, compact_masks, load_frames, mask_sample
+from .frames import FrameSet, compact_masks, load_frames, mask_sample, voxel_footprint
 from .mesh import extract
 from .methods import Candidate, candidate_methods, choice_record, kept, view_sources
 from .region import hull_bounds, start_region
@@ -110,6 +111,21 @@ def choose_bounds(ds: Dataset, frames: FrameSet, cfg: FitConfig) -> tuple[Bounds
     return hull_bounds(rough, region, cfg.carve.start_margin), "carve"
 
 
+def marched_as_grid_keeps(frames: FrameSet, bounds: Bounds, cfg: FitConfig) -> bool:
+    """Whether the masks are compact at the compact schedule's finest grid: at most
+    ``data.max_thin_fraction`` of their shadow pixels lie in parts narrower than two of its
+    node spacings as the cameras see them (``frames.voxel_footprint``), which marching that
+    grid as it is would lose. False without a compact schedule or a camera facing the box."""
+    if not cfg.compact_stages:
+        return False
+    footprint = voxel_footprint(frames, bounds.lo, bounds.hi,
+                                max(s.resolution for s in cfg.compact_stages))
+    if footprint <= 0:
+        return False
+    return compact_masks(mask_sample(frames.full_masks), frames.full_size[0] / footprint,
+                         cfg.data.max_thin_fraction)
+
+
 def clip_to_receivers(bounds: Bounds, ds: Dataset, frames: FrameSet) -> Bounds:
     """``bounds`` without the part behind axis-aligned receivers (seen from the cameras)."""
     lo, hi = np.array(bounds.lo), np.array(bounds.hi)
@@ -187,9 +203,8 @@ def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
     """
     frames = load_frames(dataset, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views,
                          cfg.data.min_image_size, cfg.data.max_thin_fraction)
-    cfg = schedule_for(cfg, compact_masks(mask_sample(frames.full_masks), cfg.data.min_image_size,
-                                          cfg.data.max_thin_fraction))
     bounds, bounds_from = choose_bounds(dataset, frames, cfg)
+    cfg = schedule_for(cfg, marched_as_grid_keeps(frames, bounds, cfg))
     gt = trimesh.load(Path(dataset.root) / dataset.gt_mesh_path, force="mesh") \
         if dataset.gt_mesh_path else None
     evaluator = Evaluator(dataset, frames, bounds, cfg, gt)

@@ -13,7 +13,8 @@ from ..data.dataset import Dataset, load_dataset
 from ..elements import Bounds
 from ..errors import ShadowcarveError
 from ..model.grid import DensityGrid
-from .config import FitConfig, difference, load_toml, merge, to_dict
+from .config import FitConfig
+from .configfile import difference, load_toml, merge, to_dict
 
 CHECKPOINT = "checkpoint.npz"
 
