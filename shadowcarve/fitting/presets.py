@@ -17,9 +17,11 @@ from .configfile import load_toml, merge
 # per axis, the target's blur shrinking with the voxel (sigma * res = 48), where the masks
 # are compact marched as the grid is, which the validation suite prefers with one light;
 # with several lights a long 48^3 stage straight after 16^3 (a short finer stage ends
-# below where it started: upsampling first costs mask agreement); best: that schedule
-# with twice the rays per step (docs/fit.md, presets).
+# below where it started: upsampling first costs mask agreement) to targets half as
+# blurred (sigma * res = 24); best: the two-stage schedule with twice the rays per step
+# (docs/fit.md, presets).
 _DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(48, 1.0, 600, 0.2))
+_SEVERAL_LIGHTS_STAGES = (Stage(16, 1.5, 150, 0.3), Stage(48, 0.5, 600, 0.2))
 _CLIMB_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(24, 2.0, 150, 0.25),
                  Stage(32, 1.5, 150, 0.2), Stage(48, 1.0, 450, 0.2))
 _COMPACT_STAGES = (Stage(16, 3.0, 150, 0.3, supersample=1),
@@ -31,7 +33,7 @@ PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(min_image_size=48),
                        stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),
     "default": FitConfig(stages=_CLIMB_STAGES, compact_stages=_COMPACT_STAGES,
-                         several_lights_stages=_DEFAULT_STAGES),
+                         several_lights_stages=_SEVERAL_LIGHTS_STAGES),
     "best": FitConfig(optim=OptimConfig(rays_per_batch=16384), stages=_DEFAULT_STAGES),
 }
 

@@ -2,11 +2,10 @@
 
 Each stage fits the grid at one resolution to the target masks smoothed with
 that stage's sigma, then the grid (and Adam's moments) are upsampled for the next.
-The schedule ties sigma to the resolution: the smoothing is never sharper than
-what the grid can represent at that stage (about a voxel's footprint), and the
-density is carried over, not relearned, so lowering sigma refines the shape
-instead of unlearning it (the failure of the seed's Fig. A.5, where sigma fell
-from 50 to 20 pixels at one resolution).
+The schedule ties sigma to the resolution, falling as the grid refines, and the
+density is carried over, not relearned, so lowering sigma refines the shape instead
+of unlearning it (the failure of the seed's Fig. A.5, where sigma fell from 50 to 20
+pixels at one resolution).
 """
 
 from __future__ import annotations
