@@ -303,7 +303,7 @@ def test_the_occupancy_follows_the_density():
     as the marched grid is."""
     from scipy import ndimage
 
-    from shadowcarve.fitting.trainer import OCCUPANCY_BAND, marched_nonempty
+    from shadowcarve.fitting.fit_occupancy import OCCUPANCY_BAND, marched_nonempty
 
     res = 10
     raw = np.full((res,) * 3, -30.0)
@@ -344,7 +344,7 @@ def test_a_solid_inside_gives_the_dense_prediction_and_surface_gradients(name):
     gradients at the nodes that stay occupied are the dense ones."""
     from scipy import ndimage
 
-    from shadowcarve.fitting.trainer import SOLID_CELL_DEPTH, marched_solid
+    from shadowcarve.fitting.fit_occupancy import SOLID_CELL_DEPTH, marched_solid
 
     res = 12
     grid, block = solid_scene(res, 3)
@@ -378,7 +378,7 @@ def test_light_rays_store_nothing_past_where_the_solid_makes_them_opaque(name):
     import mitsuba as mi
     from scipy import ndimage
 
-    from shadowcarve.fitting.trainer import SOLID_CELL_DEPTH, marched_solid
+    from shadowcarve.fitting.fit_occupancy import SOLID_CELL_DEPTH, marched_solid
     from shadowcarve.model.lightmap import (
         BLOCK,
         OPAQUE_DEPTH,
@@ -436,7 +436,7 @@ def test_light_rays_store_nothing_past_where_the_solid_makes_them_opaque(name):
 
 
 def brute_force_distance(tau: np.ndarray, cap: float) -> np.ndarray:
-    """Dijkstra over the 26-neighbour moves of ``trainer.optical_distance``, from empty
+    """Dijkstra over the 26-neighbour moves of ``fit_occupancy.optical_distance``, from empty
     nodes and from outside the grid."""
     import heapq
     import itertools
@@ -469,7 +469,7 @@ def brute_force_distance(tau: np.ndarray, cap: float) -> np.ndarray:
 
 
 def test_the_optical_distance_is_the_shortest_path_s():
-    from shadowcarve.fitting.trainer import optical_distance
+    from shadowcarve.fitting.fit_occupancy import optical_distance
 
     rng = np.random.default_rng(4)
     tau = np.zeros((11, 11, 11))
@@ -481,7 +481,7 @@ def test_the_optical_distance_is_the_shortest_path_s():
 
 
 def test_solid_nodes_are_deep_inside_opaque_density():
-    from shadowcarve.fitting.trainer import SOLID_DEPTH, marched_solid, optical_distance
+    from shadowcarve.fitting.fit_occupancy import SOLID_DEPTH, marched_solid, optical_distance
 
     res, h = 12, 0.1
     sigma = np.zeros((res,) * 3)

@@ -166,7 +166,7 @@ class ModelConfig:
     """March only the cells that can hold density (``model/occupancy.py``): rays skip the
     empty space before and after them, light rays also stop where they turn opaque, and
     the packed grids and their gradients hold those cells only. The result is the dense
-    path's. ``auto``: where that pays (``fitting.trainer.sparse_pays``: large grids that
+    path's. ``auto``: where that pays (``fitting.fit_occupancy.sparse_pays``: large grids that
     are mostly empty); ``always``; ``never`` (every cell, the reference)."""
 
 

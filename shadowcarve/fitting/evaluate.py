@@ -15,11 +15,11 @@ from ..model.grid import DensityGrid
 from ..model.jit import point_array, vector_array
 from ..model.shadow import ShadowConfig, ShadowModel
 from .config import FitConfig, marched_factor, shadow_config
+from .fit_occupancy import sparse_occupancy
 from .frames import FrameSet
 from .mesh import density_level, extract
 from .mesh_masks import mask_iou
 from .metrics import GroundTruth, geometry, mask_metrics
-from .trainer import sparse_occupancy
 
 #: Most camera rays predicted in one call (four 256 x 256 frames): frames lit by the
 #: same light share one call, so its light map and node visibility are made once.

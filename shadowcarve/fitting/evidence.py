@@ -33,8 +33,8 @@ from ..elements import Receiver
 from ..model.grid import DensityGrid
 from ..model.jit import float_array, point_array, vector_array
 from ..model.shadow import ShadowModel
+from .fit_occupancy import sparse_occupancy
 from .frames import FrameSet
-from .trainer import sparse_occupancy
 
 #: Raw value written where a part is removed (density ~1e-13 per voxel).
 EMPTY_RAW = -30.0

@@ -27,6 +27,7 @@ from ..model.occupancy import Occupancy
 from ..model.shadow import ShadowModel
 from . import regularizers
 from .config import FitConfig, Stage, marched_factor, shadow_config
+from .fit_occupancy import OCCUPANCY_EVERY, negligible_raw, resample_mask, sparse_occupancy
 from .frames import FrameSet
 from .optim import Adam
 from .tiles import TileSampler
@@ -34,30 +35,9 @@ from .tiles import TileSampler
 TILE = 8
 #: Raw value of space outside the allowed region (density ~1e-13 per voxel).
 EMPTY_RAW = -30.0
-#: Optical depth of one reference voxel below which density counts as empty space for
-#: the total variation (``regularizers.total_variation``'s floor).
-NEGLIGIBLE_DEPTH = 1e-4
 #: With few cameras the fit starts from the hull only when carving proved at least this
 #: much of the box empty (a hull that is most of the box bounds nothing).
 MAX_HULL_SHARE = 0.75
-#: The sparse path's occupancy follows the density: it is rebuilt every this many steps
-#: from the nodes above the negligible density, grown by OCCUPANCY_BAND voxels so that
-#: density can spread into the space next to it before the next rebuild.
-OCCUPANCY_EVERY = 32
-OCCUPANCY_BAND = 2
-#: Inside a solid the sparse path marches one opaque cell instead of the fitted ones:
-#: where every way in from empty space crosses an optical depth of at least SOLID_DEPTH, a
-#: ray arrives with exp(-12) ~ 6e-6 of itself, which no mask can tell from nothing.
-SOLID_DEPTH = 12.0
-#: Optical depth per marched voxel of that opaque cell.
-SOLID_CELL_DEPTH = 30.0
-#: ``model.sparse = "auto"`` marches sparsely from this many marched nodes per axis and
-#: at most this share of occupied cells: below, the indirection costs about what it
-#: saves (docs/performance.md, "The sparse path").
-SPARSE_MIN_RES = 192
-SPARSE_MAX_SHARE = 0.6
-
-
 #: ``optim.mask_loss = "cross_entropy"`` squeezes the predicted shadow into [eps, 1 - eps].
 CROSS_ENTROPY_EPS = 1e-3
 
@@ -76,14 +56,6 @@ def mask_error(shadow, target, kind: str):
     return -(target * dr.log(s) + (1.0 - target) * dr.log(1.0 - s))
 
 
-def sparse_pays(mode: str, res: int, share: float) -> bool:
-    """Whether a step on ``res`` marched nodes per axis with ``share`` of its cells
-    occupied takes the sparse path (``model.sparse``)."""
-    if mode == "auto":
-        return res >= SPARSE_MIN_RES and share <= SPARSE_MAX_SHARE
-    return mode == "always"
-
-
 @dataclass
 class History:
     """What happened, for metrics.jsonl and the plots."""
@@ -96,146 +68,6 @@ class History:
     """Seconds spent evaluating, which ``time`` leaves out."""
     stage_times: list = field(default_factory=list)
     """Wall time of each finished stage, seconds."""
-
-
-def _resample(occupancy: np.ndarray, res: int) -> np.ndarray:
-    """A boolean voxel grid ([z, y, x]) linearly resampled to ``res`` per axis, float."""
-    return ndimage.zoom(occupancy.astype(np.float32), res / occupancy.shape[0], order=1,
-                        grid_mode=True, mode="nearest")
-
-
-def marched_nonempty(raw: np.ndarray, floor: float, allowed: np.ndarray | None,
-                     factor: int) -> np.ndarray:
-    """The marched nodes whose density may be more than negligible before the next
-    rebuild of the occupancy.
-
-    Raw nodes count when they are allowed and within ``OCCUPANCY_BAND`` voxels of a node
-    above ``floor`` (all of them while none is). A marched node is the linear upsampling
-    of the raw nodes around it (``DensityGrid.marched``), so it counts where the same
-    upsampling of the counted raw nodes is non-zero.
-
-    Parameters
-    ----------
-    raw : numpy.ndarray, shape (R, R, R)
-        The fit's raw values, [z, y, x].
-    allowed : numpy.ndarray, shape (R, R, R), optional
-        The allowed region (non-zero inside).
-
-    Returns
-    -------
-    numpy.ndarray of bool, shape (R * factor,) * 3
-    """
-    dense = raw > floor
-    nonempty = ndimage.binary_dilation(dense, iterations=OCCUPANCY_BAND) if dense.any() \
-        else np.ones_like(dense)
-    if allowed is not None:
-        nonempty &= allowed > 0
-    if factor == 1:
-        return nonempty
-    return _upsampled(nonempty, factor) > 0
-
-
-def _upsampled(mask: np.ndarray, factor: int) -> np.ndarray:
-    """A node mask's linear upsampling ``factor`` times finer (``DensityGrid.marched``)."""
-    import mitsuba as mi
-
-    res = mask.shape[0]
-    fine = dr.resample(mi.TensorXf(float_array(mask.astype(np.float32)), shape=(res,) * 3),
-                       (res * factor,) * 3, filter="linear")
-    return np.asarray(fine.array).reshape((res * factor,) * 3)
-
-
-def optical_distance(tau: np.ndarray, cap: float) -> np.ndarray:
-    """A lower bound on the optical depth any path from empty space (or from outside the
-    grid) crosses to reach each node, capped at ``cap``.
-
-    A path moves one node at a time to any of the 26 neighbours and pays, per move, the
-    least optical depth of the 27 nodes around where it arrives: no less than the field
-    along any straight segment between them (density between nodes is interpolated from
-    theirs, through a monotone activation), and a move of up to sqrt(3) voxels is paid as
-    one. Iterated until nothing changes.
-
-    Parameters
-    ----------
-    tau : numpy.ndarray, shape (R, R, R)
-        Optical depth across one voxel at each node, [z, y, x].
-    """
-    cost = ndimage.grey_erosion(tau, size=(3, 3, 3), mode="constant", cval=0.0)
-    dist = np.where(cost <= 0.0, 0.0, cap).astype(np.float32)
-    cost = cost.astype(np.float32)
-    for _ in range(tau.shape[0] ** 2):
-        step = np.minimum(ndimage.grey_erosion(dist, size=(3, 3, 3), mode="constant",
-                                               cval=0.0) + cost, cap)
-        new = np.minimum(dist, step)
-        if np.array_equal(new, dist):
-            break
-        dist = new
-    return dist
-
-
-def marched_solid(sigma: np.ndarray, voxel: float, factor: int) -> np.ndarray:
-    """The marched nodes no ray reaches with a share of itself that matters: every fit node
-    their value is interpolated from lies at an optical distance of SOLID_DEPTH or more
-    (:func:`optical_distance`).
-
-    Parameters
-    ----------
-    sigma : numpy.ndarray, shape (R, R, R)
-        Extinction at the fit's nodes, [z, y, x].
-    voxel : float
-        The fit grid's smallest node spacing, world units.
-    factor : int
-        Marched nodes per fit node along an axis.
-
-    Returns
-    -------
-    numpy.ndarray of bool, shape (R * factor,) * 3
-    """
-    deep = optical_distance(sigma * voxel, SOLID_DEPTH) >= SOLID_DEPTH
-    if factor == 1:
-        return deep
-    # The activation is monotone, so a marched node interpolated from deep nodes only is
-    # at least as dense as the least of them.
-    return _upsampled(deep, factor) >= 1.0 - 1e-6
-
-
-def negligible_raw(activation) -> float:
-    """The raw value of negligible density: one reference voxel's optical depth
-    ``NEGLIGIBLE_DEPTH`` (the total variation's floor, and empty space for the sparse path)."""
-    return float(activation.raw_for(np.array(NEGLIGIBLE_DEPTH / activation.h_ref)))
-
-
-def grid_occupancy(grid: DensityGrid, factor: int, allowed: np.ndarray | None = None):
-    """The occupancy of a grid marched ``factor`` times finer: the cells that can hold
-    density (:func:`marched_nonempty`), the solid inside mapped to the opaque cell
-    (:func:`marched_solid`); None for a grid of fewer than two marched nodes per axis.
-
-    Parameters
-    ----------
-    allowed : numpy.ndarray, shape (R, R, R), optional
-        The region the fit may fill (non-zero inside).
-    """
-    res = grid.res
-    raw = np.asarray(grid.raw).reshape((res,) * 3)
-    nonempty = marched_nonempty(raw, negligible_raw(grid.activation), allowed, factor)
-    if nonempty.shape[0] < 2:
-        return None
-    solid = marched_solid(grid.sigma_numpy(), grid.voxel_size, factor) & nonempty
-    return Occupancy.from_nodes(nonempty, solid, SOLID_CELL_DEPTH * factor / grid.voxel_size)
-
-
-def sparse_occupancy(grid: DensityGrid, mode: str, factor: int,
-                     allowed: np.ndarray | None = None):
-    """``(occupancy, share)``: the occupancy a step or a prediction marches with under
-    ``model.sparse = mode``, None where it marches every cell (:func:`sparse_pays`), and
-    the share of occupied cells (1.0 where none was built)."""
-    if mode == "never" or (mode == "auto" and grid.res * factor < SPARSE_MIN_RES):
-        return None, 1.0  # not worth building: every cell is marched
-    occupancy = grid_occupancy(grid, factor, allowed)
-    if occupancy is None:
-        return None, 1.0
-    return (occupancy if sparse_pays(mode, occupancy.res, occupancy.share) else None,
-            occupancy.share)
 
 
 class Trainer:
@@ -294,11 +126,11 @@ class Trainer:
         if self.hull is None or not self.cfg.reg.hull:
             return None
         dilated = ndimage.binary_dilation(self.hull, iterations=1)
-        return (_resample(dilated, res) > 0.01).astype(np.float32)
+        return (resample_mask(dilated, res) > 0.01).astype(np.float32)
 
     def occupancy(self, allowed: np.ndarray | None) -> Occupancy | None:
         """The cells of the marched grid that can hold density (:func:`marched_nonempty`),
-        or None where the step marches them all (``model.sparse``, :func:`sparse_pays`)."""
+        or None where the step marches them all (``model.sparse``, :func:`.fit_occupancy.sparse_pays`)."""
         if self.grid is None:
             self.occupied_share = 1.0
             return None
@@ -323,7 +155,7 @@ class Trainer:
         opacity = self.cfg.optim.init_opacity if self.starts_from_hull() else 0.0
         if self.hull is not None and opacity > 0:
             inside = self.allowed(stage.resolution) if self.cfg.reg.hull else \
-                (_resample(self.hull, stage.resolution) > 0.5)
+                (resample_mask(self.hull, stage.resolution) > 0.5)
             sigma = -np.log1p(-opacity) / grid.voxel_size
             raw = np.where(inside > 0.5, grid.activation.raw_for(np.array(sigma)), EMPTY_RAW)
             grid = DensityGrid(self.bounds, stage.resolution, raw.astype(np.float32),
