@@ -94,8 +94,8 @@ def main() -> int:
     from shadowcarve.data.dataset import load_dataset
     from shadowcarve.fitting.evaluate import heldout_metrics
     from shadowcarve.fitting.frames import load_frames
-    from shadowcarve.fitting.pipeline import clip_to_receivers
     from shadowcarve.fitting.presets import PRESETS
+    from shadowcarve.fitting.start import clip_to_receivers
     from shadowcarve.model.shadow import ShadowModel
 
     if args.run is not None:

@@ -6,7 +6,7 @@ import pytest
 from shadowcarve.data.dataset import load_dataset
 from shadowcarve.fitting import carve as carving
 from shadowcarve.fitting.frames import load_frames
-from shadowcarve.fitting.pipeline import clip_to_receivers
+from shadowcarve.fitting.start import clip_to_receivers
 from shadowcarve.model.grid import DensityGrid
 
 from .conftest import point_lights
@@ -95,8 +95,8 @@ def test_a_hull_that_misses_the_shadows_is_carved_again(plate):
     """The shadow-volume start carves a plate lit on top away (its shadowed floor is seen
     lit, through it); the hull check notices and carving from the full box keeps it."""
     from shadowcarve.fitting.evaluate import Evaluator
-    from shadowcarve.fitting.pipeline import checked_hull, choose_bounds
     from shadowcarve.fitting.presets import resolve
+    from shadowcarve.fitting.start import checked_hull, choose_bounds
 
     cfg = resolve("default", lights=len(plate.lights))
     frames = load_frames(plate, 64, 10)

@@ -133,7 +133,7 @@ def test_the_compact_test_asks_the_compact_schedules_grid_not_the_image():
     from types import SimpleNamespace
 
     from shadowcarve.cameras import Intrinsics, look_at
-    from shadowcarve.fitting.pipeline import marched_as_grid_keeps
+    from shadowcarve.fitting.start import marched_as_grid_keeps
 
     masks = np.zeros((2, 128, 128), bool)
     masks[:, 40:70, 40:70] = True
@@ -159,8 +159,8 @@ def test_shadow_recall_tells_a_hull_that_misses_the_object(tiny):
     from shadowcarve.fitting.config import shadow_config
     from shadowcarve.fitting.evidence import TrainingError
     from shadowcarve.fitting.frames import load_frames
-    from shadowcarve.fitting.pipeline import hull_grid
     from shadowcarve.fitting.presets import PRESETS
+    from shadowcarve.fitting.start import hull_grid
     from shadowcarve.model.shadow import ShadowModel
 
     ds = load_dataset(tiny)

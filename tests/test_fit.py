@@ -294,8 +294,8 @@ def test_outline_pixels_all_see_the_object(tmp_path):
     from shadowcarve.data.dataset import load_dataset
     from shadowcarve.fitting.carve import carve
     from shadowcarve.fitting.frames import load_frames
-    from shadowcarve.fitting.pipeline import clip_to_receivers
     from shadowcarve.fitting.silhouette import object_pixels
+    from shadowcarve.fitting.start import clip_to_receivers
 
     one = '<emitter type="point"><point name="position" x="1.5" y="3" z="1"/></emitter>'
     ds = load_dataset(sphere_dataset(tmp_path, views=24, size=32, lights=one))

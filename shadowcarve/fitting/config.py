@@ -313,7 +313,7 @@ class FitConfig:
     """A cheaper schedule run instead of ``stages`` where the masks are compact (at most
     ``data.max_thin_fraction`` of their shadow pixels in parts narrower than two node
     spacings of its finest grid as the cameras see it: no legs, rods or wires that
-    marching the grid as it is would lose; ``pipeline.marched_as_grid_keeps``) and it
+    marching the grid as it is would lose; ``start.marched_as_grid_keeps``) and it
     marches some stage coarser than ``model.supersample``
     (:func:`schedule_for`); empty: always ``stages``. Setting ``stages`` in a config file
     drops it unless the file sets it too."""

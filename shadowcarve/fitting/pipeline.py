@@ -22,25 +22,20 @@ import trimesh
 from ..data.cache import resolve_dataset
 from ..data.dataset import Dataset, load_dataset
 from ..elements import Bounds
-from ..errors import DatasetError
 from ..model.grid import DensityGrid
-from .carve import OPAQUE_PER_VOXEL, carve
 from .config import FitConfig, marched_factor, schedule_for
 from .configfile import save_toml
 from .depth_map import DepthMapResult, as_density, fit_depth_map, mesh_of, nearest_resampled
 from .enclosed import fill_enclosed
 from .evaluate import Evaluator, Metrics, RunMetrics, heldout_metrics
 from .evidence import TrainingError, prune_unsupported, undetermined
-from .frames import FrameSet, compact_masks, load_frames, mask_sample, voxel_footprint
+from .frames import FrameSet, load_frames
 from .mesh import extract
 from .methods import Candidate, candidate_methods, choice_record, kept, view_sources
-from .region import hull_bounds, start_region
 from .runs import CHECKPOINT, check_resume, run_stamp
+from .start import checked_hull, choose_bounds, hull_grid, marched_as_grid_keeps
 from .trainer import MAX_HULL_SHARE, Trainer
 from .view_metrics import has_view_truth, mesh_z_depth, view_metrics
-
-#: A carved hull must cast this share of the observed shadows for the fit to stay in it.
-HULL_MIN_RECALL = 0.9
 
 
 @dataclass
@@ -92,94 +87,6 @@ class FitState:
         """Where the masks do not prove space empty: the hull, or the whole box when the
         hull was not trusted (bool [z, y, x])."""
         return self.hull if self.hull_check.get("trusted", True) else np.ones_like(self.hull)
-
-
-def choose_bounds(ds: Dataset, frames: FrameSet, cfg: FitConfig) -> tuple[Bounds, str]:
-    """Explicit bounds, the dataset's, or the box of a carved hull (see ``FitConfig.bounds_from``).
-
-    Given bounds are cut at axis-aligned receivers: no camera sees behind the floor.
-    """
-    if cfg.bounds is not None:
-        return clip_to_receivers(Bounds.from_json(cfg.bounds), ds, frames), "config"
-    if cfg.bounds_from == "dataset" or (cfg.bounds_from == "auto" and ds.bounds is not None):
-        if ds.bounds is None:
-            raise DatasetError(f"{ds.root}: bounds_from = 'dataset' but the dataset has no bounds")
-        return clip_to_receivers(ds.bounds, ds, frames), "dataset"
-    region = start_region(frames, ds.receivers)
-    rough = carve(frames, ds.lights, ds.receivers, region, cfg.carve.resolution,
-                  cfg.carve.iterations)
-    return hull_bounds(rough, region, cfg.carve.start_margin), "carve"
-
-
-def marched_as_grid_keeps(frames: FrameSet, bounds: Bounds, cfg: FitConfig) -> bool:
-    """Whether the masks are compact at the compact schedule's finest grid: at most
-    ``data.max_thin_fraction`` of their shadow pixels lie in parts narrower than two of its
-    node spacings as the cameras see them (``frames.voxel_footprint``), which marching that
-    grid as it is would lose. False without a compact schedule or a camera facing the box."""
-    if not cfg.compact_stages:
-        return False
-    footprint = voxel_footprint(frames, bounds.lo, bounds.hi,
-                                max(s.resolution for s in cfg.compact_stages))
-    if footprint <= 0:
-        return False
-    return compact_masks(mask_sample(frames.full_masks), frames.full_size[0] / footprint,
-                         cfg.data.max_thin_fraction)
-
-
-def clip_to_receivers(bounds: Bounds, ds: Dataset, frames: FrameSet) -> Bounds:
-    """``bounds`` without the part behind axis-aligned receivers (seen from the cameras)."""
-    lo, hi = np.array(bounds.lo), np.array(bounds.hi)
-    cameras = frames.cameras[:, :3, 3]
-    for rec in ds.receivers:
-        axis = int(np.argmax(np.abs(rec.normal)))
-        if abs(rec.normal[axis]) > 0.999:
-            level = rec.center[axis]
-            if np.median(cameras[:, axis]) > level and lo[axis] < level < hi[axis]:
-                lo[axis] = level
-            elif np.median(cameras[:, axis]) < level and lo[axis] < level < hi[axis]:
-                hi[axis] = level
-    return Bounds(tuple(lo), tuple(hi))
-
-
-def hull_grid(hull: np.ndarray, bounds: Bounds) -> DensityGrid:
-    """A density grid that is opaque inside a carved hull (to predict its masks)."""
-    grid = DensityGrid(bounds, hull.shape[0])
-    sigma = np.where(hull, OPAQUE_PER_VOXEL / grid.voxel_size, 0.0)
-    return DensityGrid(bounds, hull.shape[0], grid.activation.raw_for(sigma).astype(np.float32),
-                       grid.activation)
-
-
-#: How a hull is carved, in order, until one casts the observed shadows: carving's own
-#: start, then the full box (no premise), then the full box on a grid twice as fine,
-#: pooled back (a voxel occupied if any of its eight is), for objects as thin as a voxel.
-CARVINGS = (("shadow volume", True, 1), ("full box", False, 1),
-            ("full box, twice as fine", False, 2))
-
-
-def checked_hull(dataset: Dataset, frames: FrameSet, bounds: Bounds, cfg: FitConfig,
-                 evaluator: Evaluator) -> tuple[np.ndarray, dict]:
-    """The carved hull (bool [z, y, x] at ``cfg.carve.resolution``) and its check:
-    ``shadow_recall`` (the share of the observed shadows it casts), whether it is
-    ``trusted`` and which of :data:`CARVINGS` made it.
-
-    A hull that misses observed shadows did not contain the object. Carving's
-    shadow-volume start assumes an object's shadowed floor is seen dark or not at all,
-    which an object lit on top whose shadow falls under itself (a plate under a high
-    light) breaks; and carving errs by up to a voxel at the surface, which a plate one
-    voxel thick does not survive. So such a hull is carved again without the premise,
-    then finer. If every hull misses them, the fit acts in the whole box.
-    """
-    res = cfg.carve.resolution
-    check = TrainingError(evaluator.model(False), frames, 1)
-    for name, shadow_volume_start, factor in CARVINGS:
-        hull = carve(frames, dataset.lights, dataset.receivers, bounds, factor * res,
-                     cfg.carve.iterations, shadow_volume_start=shadow_volume_start)
-        if factor > 1:
-            hull = hull.reshape(res, factor, res, factor, res, factor).any(axis=(1, 3, 5))
-        recall = check.shadow_recall(hull_grid(hull, bounds))
-        if recall >= HULL_MIN_RECALL:
-            return hull, {"shadow_recall": recall, "trusted": True, "carving": name}
-    return hull, {"shadow_recall": recall, "trusted": False, "carving": name}
 
 
 def fit(dataset: Dataset, cfg: FitConfig, out=None, resume: bool = False,
