@@ -21,7 +21,6 @@ from .region import hull_bounds, start_region
 HULL_MIN_RECALL = 0.9
 
 
-
 def choose_bounds(ds: Dataset, frames: FrameSet, cfg: FitConfig) -> tuple[Bounds, str]:
     """Explicit bounds, the dataset's, or the box of a carved hull (see ``FitConfig.bounds_from``).
 
