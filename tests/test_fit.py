@@ -207,9 +207,11 @@ def test_presets_for_several_lights(tmp_path):
     assert (several.data.min_image_size, several.reg.area_step, several.model.supersample) == \
         (128, 0.0, 1)
     assert one.data.image_size == several.data.image_size == 0  # chosen from the masks
-    # One light climbs to 48³; several lights run their own schedule (a long 48³ stage).
+    # One light climbs to 48³ and ends there on sharper targets; several lights run their
+    # own schedule (a long 48³ stage).
     assert several.stages == PRESETS["default"].several_lights_stages != one.stages
-    assert [st.resolution for st in one.stages] == [16, 24, 32, 48]
+    assert [st.resolution for st in one.stages] == [16, 24, 32, 48, 48]
+    assert one.stages[-1].sigma_px < one.stages[-2].sigma_px
     quick, quick8 = resolve("quick"), resolve("quick", lights=8)
     assert (quick.data.min_image_size, quick8.data.min_image_size, quick8.model.supersample) == \
         (48, 128, 1)

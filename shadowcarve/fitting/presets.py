@@ -15,17 +15,17 @@ from .configfile import load_toml, merge
 
 # quick: a short 32^3 finish on 48 px images; default: refined in steps of at most 1.5x
 # per axis, the target's blur shrinking with the voxel (sigma * res = 48), where the masks
-# are compact marched as the grid is, which the validation suite prefers with one light,
-# and its last 150 steps to targets half as blurred (sharper from the start loses the
-# bundled one-light scenes; sharper at the end gains both);
-# with several lights a long 48^3 stage straight after 16^3 (a short finer stage ends
-# below where it started: upsampling first costs mask agreement) to targets half as
-# blurred (sigma * res = 24); best: the two-stage schedule with twice the rays per step
-# (docs/fit.md, presets).
+# are compact marched as the grid is, which the validation suite prefers with one light;
+# the last 150 steps to targets half as blurred (sharper from the start loses the bundled
+# one-light scenes; sharper at the end gains both); with several lights a long 48^3 stage
+# straight after 16^3 (a short finer stage ends below where it started: upsampling first
+# costs mask agreement) to targets half as blurred (sigma * res = 24); best: the two-stage
+# schedule with twice the rays per step (docs/fit.md, presets).
 _DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(48, 1.0, 600, 0.2))
 _SEVERAL_LIGHTS_STAGES = (Stage(16, 1.5, 150, 0.3), Stage(48, 0.5, 600, 0.2))
 _CLIMB_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(24, 2.0, 150, 0.25),
-                 Stage(32, 1.5, 150, 0.2), Stage(48, 1.0, 450, 0.2))
+                 Stage(32, 1.5, 150, 0.2), Stage(48, 1.0, 300, 0.2),
+                 Stage(48, 0.5, 150, 0.15))
 _COMPACT_STAGES = (Stage(16, 3.0, 150, 0.3, supersample=1),
                    Stage(24, 2.0, 150, 0.25, supersample=1),
                    Stage(32, 1.5, 150, 0.2, supersample=1),
