@@ -26,11 +26,8 @@ _SEVERAL_LIGHTS_STAGES = (Stage(16, 1.5, 150, 0.3), Stage(48, 0.5, 600, 0.2))
 _CLIMB_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(24, 2.0, 150, 0.25),
                  Stage(32, 1.5, 150, 0.2), Stage(48, 1.0, 300, 0.2),
                  Stage(48, 0.5, 150, 0.15))
-_COMPACT_STAGES = (Stage(16, 3.0, 150, 0.3, supersample=1),
-                   Stage(24, 2.0, 150, 0.25, supersample=1),
-                   Stage(32, 1.5, 150, 0.2, supersample=1),
-                   Stage(48, 1.0, 300, 0.2, supersample=1),
-                   Stage(48, 0.5, 150, 0.15, supersample=1))
+# Compact masks run the same climb with every stage marched as the grid is.
+_COMPACT_STAGES = tuple(dataclasses.replace(s, supersample=1) for s in _CLIMB_STAGES)
 PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(min_image_size=48),
                        stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),
