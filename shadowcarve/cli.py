@@ -72,6 +72,21 @@ class _stop_between_steps:
         return False
 
 
+def shown_changes(changes: dict) -> dict:
+    """``configfile.difference``'s settings as the several-light note prints them: the
+    schedules as their grids, the compact masks' first with the thin masks' after it."""
+    def grids(stages):
+        return " → ".join(f"{st['resolution']}³" for st in stages)
+
+    shown = {k: v for k, v in changes.items() if k not in ("stages", "compact_stages")}
+    if "stages" in changes:
+        shown["stages"] = grids(changes["stages"])
+        if changes.get("compact_stages"):
+            shown["stages"] = (f"{grids(changes['compact_stages'])} ({shown['stages']} where "
+                               "the masks have parts thinner than two of its voxels)")
+    return shown
+
+
 def cmd_fit(args: argparse.Namespace) -> int:
     """Reconstruct a density grid and a mesh from shadow masks."""
     from rich.progress import (
@@ -119,12 +134,10 @@ def cmd_fit(args: argparse.Namespace) -> int:
             print(f"note: fitting the camera's depth map (method = {cfg.method!r}; "
                   "docs/fit.md)", file=sys.stderr)
         if changes and "fit" in methods:
-            shown = {k: (" → ".join(f"{st['resolution']}³" for st in v) if k == "stages" else v)
-                     for k, v in changes.items()}
             print(f"note: the dataset has {lights} lights, so preset {preset!r} fits with "
-                  + ", ".join(f"{k} = {v}" for k, v in shown.items())
-                  + " (fitting.presets.SEVERAL_LIGHTS, several_lights_stages; --config overrides "
-                  "them)", file=sys.stderr)
+                  + ", ".join(f"{k} = {v}" for k, v in shown_changes(changes).items())
+                  + " (fitting.presets.SEVERAL_LIGHTS, several_lights_stages, "
+                  "several_lights_thin_stages; --config overrides them)", file=sys.stderr)
     from .api import _fresh_run_dir
 
     out = Path(args.out) if args.out else _fresh_run_dir(Path(args.input))

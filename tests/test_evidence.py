@@ -94,7 +94,7 @@ def test_working_width_follows_the_thinnest_parts():
     assert working_width(masks[:, :, :64], 64, 0.25) == 64  # never above the data's own
 
 
-def test_the_compact_schedule_runs_where_the_masks_are_compact_and_it_is_cheaper():
+def test_the_compact_schedule_runs_where_the_masks_are_compact():
     masks = np.zeros((2, 128, 128), bool)
     masks[:, 40:70, 40:70] = True
     assert compact_masks(masks, 64, 0.25)
@@ -105,8 +105,11 @@ def test_the_compact_schedule_runs_where_the_masks_are_compact_and_it_is_cheaper
     assert schedule_for(one, True).stages == one.compact_stages
     assert schedule_for(one, False).stages == one.stages
     assert schedule_for(schedule_for(one, True), True) == schedule_for(one, True)
-    several = resolve("default", lights=4)  # marches every stage as the grid is anyway
-    assert schedule_for(several, True).stages == several.stages
+    several = resolve("default", lights=4)  # its own two schedules, not one light's
+    assert schedule_for(several, True).stages == one.several_lights_stages
+    assert schedule_for(several, False).stages == one.several_lights_thin_stages
+    quick = resolve("quick", lights=4)  # one schedule: no test
+    assert quick.compact_stages == () and schedule_for(quick, True).stages == quick.stages
     own = merge(one, {"stages": [{"resolution": 8, "sigma_px": 1.0, "iterations": 2,
                                   "lr": 0.2}]}, "a config file")
     assert own.compact_stages == () and schedule_for(own, True).stages == own.stages

@@ -11,7 +11,7 @@ import trimesh
 from shadowcarve.cli import main
 from shadowcarve.elements import Bounds
 from shadowcarve.errors import DatasetError, ShadowcarveError
-from shadowcarve.fitting.config import marched_factor, shadow_config
+from shadowcarve.fitting.config import marched_factor, schedule_for, shadow_config
 from shadowcarve.fitting.configfile import difference, load_toml, merge
 from shadowcarve.fitting.mesh import SURFACE_OPTICAL_DEPTH, extract
 from shadowcarve.fitting.pipeline import run_fit
@@ -208,15 +208,24 @@ def test_presets_for_several_lights(tmp_path):
         (128, 0.0, 1)
     assert one.data.image_size == several.data.image_size == 0  # chosen from the masks
     # One light climbs to 48³ and ends there on sharper targets; several lights run their
-    # own schedule (a long 48³ stage).
-    assert several.stages == PRESETS["default"].several_lights_stages != one.stages
+    # own schedule (a long 48³ stage), with a 96³ finish where the masks have thin parts.
+    default = PRESETS["default"]
+    assert several.compact_stages == default.several_lights_stages != one.stages
+    assert several.stages == default.several_lights_thin_stages
+    assert several.stages[:-1] == several.compact_stages
+    assert [st.resolution for st in several.stages] == [16, 48, 96]
+    assert several.stages[-1].sigma_px * 96 == several.stages[-2].sigma_px * 48
+    assert schedule_for(several, compact=True).stages == default.several_lights_stages
+    assert schedule_for(several, compact=False).stages == default.several_lights_thin_stages
     assert [st.resolution for st in one.stages] == [16, 24, 32, 48, 48]
     assert one.stages[-1].sigma_px < one.stages[-2].sigma_px
+    assert schedule_for(one, compact=True).stages == default.compact_stages
     quick, quick8 = resolve("quick"), resolve("quick", lights=8)
     assert (quick.data.min_image_size, quick8.data.min_image_size, quick8.model.supersample) == \
         (48, 128, 1)
     changes = difference(several, one)
     assert changes.pop("stages") == [dict(st.__dict__) for st in several.stages]
+    assert changes.pop("compact_stages") == [dict(st.__dict__) for st in several.compact_stages]
     assert changes == {"reg.area_step": 0.0, "model.supersample": 1, "optim.shadow_tiles": 0.5}
     assert one.model.shadow_bias_max_voxels == several.model.shadow_bias_max_voxels == 12.0
     assert one.optim.shadow_tiles == 0.0
@@ -228,6 +237,11 @@ def test_presets_for_several_lights(tmp_path):
     toml.write_text("[[stages]]\nresolution = 8\nsigma_px = 1.0\niterations = 2\nlr = 0.2\n")
     own = resolve("default", toml, lights=8)  # a schedule of one's own wins with any lights
     assert [st.resolution for st in own.stages] == [8] and own.several_lights_stages == ()
+    assert own.compact_stages == own.several_lights_thin_stages == ()
+    toml.write_text("[[several_lights_stages]]\nresolution = 8\nsigma_px = 1.0\n"
+                    "iterations = 2\nlr = 0.2\n")
+    own = resolve("default", toml, lights=8)  # so does a several-light schedule of one's own
+    assert [st.resolution for st in own.stages] == [8] and own.compact_stages == ()
 
 
 def test_cli_says_when_the_preset_is_for_several_lights(tiny, tmp_path, capsys):
@@ -240,6 +254,7 @@ def test_cli_says_when_the_preset_is_for_several_lights(tiny, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "the dataset has 8 lights" in err and "reg.area_step = 0.0" in err
     assert "model.supersample = 1" in err
+    assert "stages = 16³ → 48³ (16³ → 48³ → 96³ where the masks have parts thinner" in err
     # Six cameras: the start rule decides from the hull; the note says what it chose.
     start = json.loads((tmp_path / "a" / "metrics.json").read_text())["hull"]["start"]
     assert start in ("hull", "empty")

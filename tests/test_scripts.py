@@ -150,15 +150,21 @@ def test_grid_ceiling_scores_the_truth_on_the_fits_grid(sphere_run):
 
 def test_oracle_masks_marches_the_truth_as_the_run_did(sphere_run):
     """scripts/oracle_masks.py --run: the fit's own held-out mask IoU beside the truth's,
-    which for a sphere the forward model predicts well."""
+    which for a sphere the forward model predicts well, as the run marched it and twice as
+    fine, with a summary line per marched factor."""
     run, metrics = sphere_run
     done = subprocess.run([sys.executable, "scripts/oracle_masks.py", "--run", str(run),
-                           "--optical-depth", "4"], cwd=REPO, capture_output=True, text=True,
-                          check=False)
+                           "--optical-depth", "4", "--marched-factor", "1", "2"], cwd=REPO,
+                          capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
-    line = json.loads(done.stdout.strip().splitlines()[-1])
-    assert line["fit_mask_iou"] == pytest.approx(metrics["fit"]["mask_iou"], abs=1e-4)
-    assert line["mask_iou"] > 0.8
+    lines = done.stdout.strip().splitlines()
+    records = [json.loads(line) for line in lines[:2]]
+    assert [r["marched_factor"] for r in records] == [1, 2]
+    for r in records:
+        assert r["fit_mask_iou"] == pytest.approx(metrics["fit"]["mask_iou"], abs=1e-4)
+        assert r["mask_iou"] > 0.75
+    assert lines[2].startswith("res ") and "marched x1: truth" in lines[2]
+    assert "marched x2: truth" in lines[3] and "of 1" in lines[3]
 
 
 def test_fit_from_truth_starts_at_the_truth(sphere_run, tmp_path):

@@ -321,6 +321,12 @@ class FitConfig:
     """The schedule run instead of ``stages`` when the dataset has several lights
     (:func:`resolve`); empty: ``stages``. Setting ``stages`` in a config file drops it
     unless the file sets it too."""
+    several_lights_thin_stages: tuple[Stage, ...] = ()
+    """With several lights, the schedule run instead of ``several_lights_stages`` where the
+    masks are not compact at its finest grid (the test of ``compact_stages``): parts
+    narrower than two of its node spacings, which a finer last stage keeps; empty:
+    ``several_lights_stages`` always. Setting either schedule in a config file drops it
+    unless the file sets it too."""
     eval_every: int = field(default=0, metadata=_range(0))
     """Also evaluate every n steps within a stage (anytime curves); 0: only at the end of
     each stage. Evaluation time is not counted in the recorded training time."""
@@ -328,11 +334,8 @@ class FitConfig:
 
 def schedule_for(cfg: FitConfig, compact: bool) -> FitConfig:
     """``cfg`` with the schedule its fit runs as ``stages``: ``compact_stages`` where the
-    masks are ``compact`` and that schedule marches some stage coarser than
-    ``model.supersample`` (with several lights the presets march every stage as the grid
-    is, so it would gain nothing), else ``stages``."""
-    coarser = any(0 < s.supersample < cfg.model.supersample for s in cfg.compact_stages)
-    if compact and coarser:
+    masks are ``compact`` and that schedule is set, else ``stages``."""
+    if compact and cfg.compact_stages:
         return dataclasses.replace(cfg, stages=cfg.compact_stages)
     return cfg
 

@@ -95,9 +95,11 @@ def _check_bounds(name: str, value):
 def merge(base: FitConfig, overrides: dict, where: str) -> FitConfig:
     """``base`` with the (nested) keys of ``overrides`` replaced; checked."""
     merged = to_dict(base)
-    for other in ("compact_stages", "several_lights_stages"):
+    for other in ("compact_stages", "several_lights_stages", "several_lights_thin_stages"):
         if "stages" in overrides and other not in overrides:
             merged[other] = []  # a schedule of one's own replaces every schedule
+    if "several_lights_stages" in overrides and "several_lights_thin_stages" not in overrides:
+        merged["several_lights_thin_stages"] = []
     for key, value in overrides.items():
         if isinstance(value, dict) and isinstance(merged.get(key), dict):
             merged[key] = {**merged[key], **value}

@@ -23,6 +23,9 @@ from .configfile import load_toml, merge
 # schedule with twice the rays per step (docs/fit.md, presets).
 _DEFAULT_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(48, 1.0, 600, 0.2))
 _SEVERAL_LIGHTS_STAGES = (Stage(16, 1.5, 150, 0.3), Stage(48, 0.5, 600, 0.2))
+# Masks with parts narrower than two 48^3 node spacings: 100 more steps at 96^3 (sigma x res
+# stays 24), which keep the wires and legs that 48^3 loses.
+_SEVERAL_LIGHTS_THIN_STAGES = _SEVERAL_LIGHTS_STAGES + (Stage(96, 0.25, 100, 0.1),)
 _CLIMB_STAGES = (Stage(16, 3.0, 150, 0.3), Stage(24, 2.0, 150, 0.25),
                  Stage(32, 1.5, 150, 0.2), Stage(48, 1.0, 300, 0.2),
                  Stage(48, 0.5, 150, 0.15))
@@ -32,7 +35,8 @@ PRESETS: dict[str, FitConfig] = {
     "quick": FitConfig(data=DataConfig(min_image_size=48),
                        stages=(Stage(16, 3.0, 150, 0.3), Stage(32, 1.5, 60, 0.2))),
     "default": FitConfig(stages=_CLIMB_STAGES, compact_stages=_COMPACT_STAGES,
-                         several_lights_stages=_SEVERAL_LIGHTS_STAGES),
+                         several_lights_stages=_SEVERAL_LIGHTS_STAGES,
+                         several_lights_thin_stages=_SEVERAL_LIGHTS_THIN_STAGES),
     "best": FitConfig(optim=OptimConfig(rays_per_batch=16384), stages=_DEFAULT_STAGES),
 }
 
@@ -61,6 +65,12 @@ def resolve(preset: str, config_file=None, flags: dict | None = None,
         cfg = merge(cfg, load_toml(config_file), str(config_file))
     if flags:
         cfg = merge(cfg, flags, "command line")
-    if lights > 1 and cfg.several_lights_stages:
-        cfg = dataclasses.replace(cfg, stages=cfg.several_lights_stages)
+    if lights > 1:
+        # With several lights the masks' test chooses between their own two schedules;
+        # one light's compact schedule is not for them.
+        compact = cfg.several_lights_stages if cfg.several_lights_thin_stages else ()
+        cfg = dataclasses.replace(cfg, compact_stages=compact)
+        if cfg.several_lights_stages:
+            cfg = dataclasses.replace(
+                cfg, stages=cfg.several_lights_thin_stages or cfg.several_lights_stages)
     return cfg
