@@ -313,10 +313,10 @@ class FitConfig:
     """A cheaper schedule run instead of ``stages`` where the masks are compact (at most
     ``data.max_thin_fraction`` of their shadow pixels in parts narrower than two node
     spacings of its finest grid as the cameras see it: no legs, rods or wires that
-    marching the grid as it is would lose; ``start.marched_as_grid_keeps``) and it
-    marches some stage coarser than ``model.supersample``
-    (:func:`schedule_for`); empty: always ``stages``. Setting ``stages`` in a config file
-    drops it unless the file sets it too."""
+    marching the grid as it is would lose; ``start.marched_as_grid_keeps``;
+    :func:`schedule_for`); empty: always ``stages``. With several lights ``resolve`` sets
+    it to ``several_lights_stages`` where a thin-mask schedule is set, else empties it.
+    Setting ``stages`` in a config file drops it unless the file sets it too."""
     several_lights_stages: tuple[Stage, ...] = ()
     """The schedule run instead of ``stages`` when the dataset has several lights
     (:func:`resolve`); empty: ``stages``. Setting ``stages`` in a config file drops it
