@@ -71,6 +71,43 @@ def test_two_floaters_that_hide_each_other_both_go():
     assert report.removed == 2
 
 
+def _floaters_and_a_needed_speck(rise: float):
+    """A needed block, 30 silent floaters of 2^3 nodes and one speck (a single node) whose
+    removal raises the error by ``rise``; the error function counts its calls."""
+    blobs = [((2, 2, 2), (10, 10, 10))]
+    blobs += [((2 + 5 * a, 2 + 5 * b, 26), (4 + 5 * a, 4 + 5 * b, 28))
+              for a in range(5) for b in range(6)]
+    blobs += [((30, 30, 2), (31, 31, 3))]
+    grid = _grid_with(blobs, res=32)
+    calls = []
+
+    def error(g):
+        calls.append(1)
+        s = g.sigma_numpy()
+        return (0.0 if s[5, 5, 5] > 10.0 else 1000.0) + (0.0 if s[30, 30, 2] > 10.0 else rise)
+
+    return grid, error, calls
+
+
+def test_many_silent_parts_cost_few_tests_and_the_needed_speck_stays():
+    """A refused group is halved: the 20 smallest parts (the speck among them) cost far
+    fewer than 20 tests, and the result is the one-by-one result."""
+    grid, error, calls = _floaters_and_a_needed_speck(rise=2.0)
+    pruned, report = prune_unsupported(grid, 10.0, error, min_pixels=1.0)
+    s = pruned.sigma_numpy()
+    assert report.parts == 32 and report.removed == 30
+    assert s[5, 5, 5] > 10.0 and s[30, 30, 2] > 10.0 and s[3, 3, 27] < 1e-3
+    one_by_one = 1 + 1 + 20 + 12  # the base, the group, its 20 parts, the 12 largest
+    assert len(calls) <= one_by_one - 10
+
+
+def test_a_group_refused_by_much_is_tested_part_by_part():
+    grid, error, calls = _floaters_and_a_needed_speck(rise=100.0)
+    pruned, report = prune_unsupported(grid, 10.0, error, min_pixels=1.0)
+    assert report.removed == 30 and pruned.sigma_numpy()[30, 30, 2] > 10.0
+    assert len(calls) == 1 + 1 + 20 + 12
+
+
 def test_undetermined_share():
     hull = np.zeros((8, 8, 8), bool)
     hull[2:6, 2:6, 2:6] = True  # 64 voxels

@@ -43,6 +43,9 @@ MAX_TESTS = 12
 #: Training frames per light the error is measured on (evenly spread): a part that
 #: matters changes its shadow and outline in most views, so a sample of them shows it.
 FRAMES_PER_LIGHT = 24
+#: Frames in all: with more than four lights each light gets its share of these, so a
+#: test costs the same whatever the number of lights.
+MAX_FRAMES = 96
 
 
 @dataclass
@@ -92,7 +95,8 @@ def solid_parts(sigma: np.ndarray, level: float) -> tuple[np.ndarray, int]:
 
 class TrainingError:
     """Squared mask error of a grid over the pixels of up to :data:`FRAMES_PER_LIGHT`
-    training frames per light (working resolution); ``frames`` is how many. ``sparse`` is
+    training frames per light and :data:`MAX_FRAMES` in all (working resolution);
+    ``frames`` is how many. ``sparse`` is
     the fit's ``model.sparse``: a large grid is predicted on the sparse path, as it was
     fitted."""
 
@@ -101,10 +105,12 @@ class TrainingError:
         self.model, self.supersample, self.sparse = model, supersample, sparse
         origins, directions = frames.rays()
         self.batches, self.frames = [], 0
-        for light in np.unique(frames.frame_light[frames.train]):
+        lights = np.unique(frames.frame_light[frames.train])
+        per_light = max(1, min(FRAMES_PER_LIGHT, MAX_FRAMES // len(lights)))
+        for light in lights:
             sel = np.flatnonzero(frames.train & (frames.frame_light == light))
-            if len(sel) > FRAMES_PER_LIGHT:
-                sel = sel[np.linspace(0, len(sel) - 1, FRAMES_PER_LIGHT).round().astype(int)]
+            if len(sel) > per_light:
+                sel = sel[np.linspace(0, len(sel) - 1, per_light).round().astype(int)]
             self.frames += len(sel)
             pix = (frames.frame_camera[sel, None] * frames.n_pixels
                    + np.arange(frames.n_pixels)).ravel()
@@ -224,6 +230,12 @@ def silent_edits(grid: DensityGrid, raw: np.ndarray, labels: np.ndarray, n: int,
     base : float
         ``error`` of ``raw``.
 
+    Pieces beyond the :data:`MAX_TESTS` largest are first tested together. A group that is
+    refused is split in two halves, each tested the same way, down to single pieces, so
+    that a few refused pieces among many silent ones cost a few tests each, not one test
+    per piece; a group whose rise is at least half its members' tolerance together is
+    tested piece by piece at once, since then many of them may be refused.
+
     Returns
     -------
     (raw, error, (pieces edited, their nodes, the error change of each test))
@@ -232,8 +244,6 @@ def silent_edits(grid: DensityGrid, raw: np.ndarray, labels: np.ndarray, n: int,
         return raw, base, (0, 0.0, [])
     sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
     order = list(np.argsort(sizes, kind="stable") + 1)
-    # Many small pieces: try the smaller rest together first (one prediction instead of
-    # one each); only if that is refused are they tested one by one.
     queue = [[p] for p in order] if len(order) <= MAX_TESTS else \
         [order[:-MAX_TESTS]] + [[p] for p in order[-MAX_TESTS:]]
     changes, edited, edited_volume = [], 0, 0.0
@@ -247,8 +257,12 @@ def silent_edits(grid: DensityGrid, raw: np.ndarray, labels: np.ndarray, n: int,
             raw, base = trial, after
             edited += len(members)
             edited_volume += float(sizes[np.asarray(members) - 1].sum())
-        elif len(members) > 1:
+        elif len(members) > 1 and after - base >= 0.5 * min_pixels * len(members):
+            # So large a rise may well come from many of them: one test each.
             queue = [[p] for p in members] + queue
+        elif len(members) > 1:
+            half = len(members) // 2
+            queue = [members[:half], members[half:]] + queue
     return raw, base, (edited, edited_volume, changes)
 
 
