@@ -108,3 +108,30 @@ def test_chosen_cameras_spreads_evenly_and_keeps_all_when_asked():
     assert picked.tolist() == [0, 4, 9] or picked.tolist() == [0, 5, 9]
     assert chosen_cameras(frame_camera, train, 0).all()
     assert chosen_cameras(frame_camera, train, 50).all()
+
+
+def test_a_fitted_grid_is_scored_on_the_held_out_masks_once(tiny, monkeypatch):
+    """The evaluator keeps the last grid's held-out numbers: the method choice and the
+    run's record read them without predicting the held-out frames again."""
+    from shadowcarve.data.dataset import load_dataset
+    from shadowcarve.fitting import evaluate
+    from shadowcarve.fitting.frames import load_frames
+    from shadowcarve.fitting.pipeline import choose_bounds
+    from shadowcarve.fitting.presets import resolve
+    from shadowcarve.model.grid import DensityGrid
+
+    ds = load_dataset(tiny)
+    cfg = resolve("quick", lights=len(ds.lights))
+    frames = load_frames(ds, 16, 4)
+    bounds, _ = choose_bounds(ds, frames, cfg)
+    ev = evaluate.Evaluator(ds, frames, bounds, cfg)
+    calls = []
+    real = evaluate.heldout_metrics
+    monkeypatch.setattr(evaluate, "heldout_metrics",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    grid = DensityGrid(bounds, 8)
+    first = ev.heldout_of(grid)
+    assert ev.numbers(grid, None).mask_iou == first["mask_iou"] and len(calls) == 1
+    other = DensityGrid(bounds, 8, np.full((8,) * 3, 2.0, np.float32))
+    ev.numbers(other, None)
+    assert len(calls) == 2

@@ -322,6 +322,18 @@ def test_the_occupancy_follows_the_density():
     assert np.all(marched_nonempty(np.full((4,) * 3, -30.0), -3.0, None, 1))  # nothing yet
 
 
+def test_an_occupancy_without_the_solid_cell_marches_every_occupied_cell():
+    """``solid=False`` (the edits' tests, which predict each grid once) maps nothing to the
+    opaque cell; the cells it marches are those the solid cell and its inside cover."""
+    from shadowcarve.fitting.fit_occupancy import grid_occupancy
+
+    grid, _ = solid_scene(12, 3)
+    with_solid = grid_occupancy(grid, 1)
+    without = grid_occupancy(grid, 1, solid=False)
+    assert with_solid.n_solid > 0 and without.n_solid == 0
+    assert without.n_cells == with_solid.n_cells + with_solid.n_solid
+
+
 def solid_scene(res: int, seed: int, per_voxel: float | None = None):
     """An opaque block (carving's opaque density, or ``per_voxel`` optical depth per
     voxel, perturbed) in frozen-empty space."""

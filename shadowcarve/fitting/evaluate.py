@@ -201,6 +201,7 @@ class Evaluator:
                                             shadow_bias_voxels=carve_bias))}
         self._last_mesh: tuple | None = None
         self._last_occupancy: tuple | None = None
+        self._last_heldout: tuple | None = None
 
     def model(self, fitted: bool = True) -> ShadowModel:
         """The forward model for a fitted grid's marched view, or (``fitted=False``) for a
@@ -215,9 +216,8 @@ class Evaluator:
                 fitted: bool = True) -> Metrics:
         """Held-out mask metrics of the density and, for ``mesh`` (unless None), of the
         mesh's exact shadow masks and the geometry metrics."""
-        view = self.view(grid) if fitted else grid
-        out = Metrics(**heldout_metrics(self.model(fitted), view, self.dataset, self.heldout,
-                                        self.occupancy(grid) if fitted else None))
+        out = Metrics(**(self.heldout_of(grid) if fitted else heldout_metrics(
+            self.model(False), grid, self.dataset, self.heldout)))
         if mesh is not None and self.heldout:
             out.mesh_mask_iou = mask_iou([mesh], self.frames, self.heldout,
                                          self.dataset.lights, self.dataset.receivers)[0]
@@ -229,6 +229,15 @@ class Evaluator:
     def __call__(self, grid: DensityGrid, full: bool = True) -> dict:
         """Anytime evaluation during a fit; ``full`` adds the mesh and its geometry."""
         return self.numbers(grid, self.mesh(grid) if full else None).to_json()
+
+    def heldout_of(self, grid: DensityGrid) -> dict:
+        """Held-out mask metrics of a fitted grid's marched view (:func:`heldout_metrics`).
+        The last result is kept with the raw values it was made from, as the mesh is: the
+        kept result is scored once, not again for the method choice and the record."""
+        if self._last_heldout is None or self._last_heldout[0] is not grid.raw:
+            self._last_heldout = (grid.raw, heldout_metrics(
+                self.model(), self.view(grid), self.dataset, self.heldout, self.occupancy(grid)))
+        return dict(self._last_heldout[1])
 
     def occupancy(self, grid: DensityGrid):
         """The sparse path's occupancy for predicting a fitted grid where the fit's

@@ -137,8 +137,10 @@ class TrainingError:
         return hit / total if total else 1.0
 
     def view(self, grid: DensityGrid):
-        """The marched grid and, where ``sparse`` marches it so, its occupancy."""
-        occupancy = sparse_occupancy(grid, self.sparse, self.supersample)[0]
+        """The marched grid and, where ``sparse`` marches it so, its occupancy (without the
+        opaque solid cell: each tested grid is predicted once, and its optical distance
+        would cost more than the cell saves)."""
+        occupancy = sparse_occupancy(grid, self.sparse, self.supersample, solid=False)[0]
         return grid.marched(self.supersample), occupancy
 
     def __call__(self, grid: DensityGrid) -> float:

@@ -148,7 +148,8 @@ def negligible_raw(activation) -> float:
     return float(activation.raw_for(np.array(NEGLIGIBLE_DEPTH / activation.h_ref)))
 
 
-def grid_occupancy(grid: DensityGrid, factor: int, allowed: np.ndarray | None = None):
+def grid_occupancy(grid: DensityGrid, factor: int, allowed: np.ndarray | None = None,
+                   solid: bool = True):
     """The occupancy of a grid marched ``factor`` times finer: the cells that can hold
     density (:func:`marched_nonempty`), the solid inside mapped to the opaque cell
     (:func:`marched_solid`); None for a grid of fewer than two marched nodes per axis.
@@ -157,24 +158,31 @@ def grid_occupancy(grid: DensityGrid, factor: int, allowed: np.ndarray | None = 
     ----------
     allowed : numpy.ndarray, shape (R, R, R), optional
         The region the fit may fill (non-zero inside).
+    solid : bool
+        Whether to map the solid inside to the opaque cell. Without, its cells are marched
+        as they are: the same prediction (to within what the opaque cell leaves out),
+        without the optical distance's cost, for a grid predicted only once.
     """
     res = grid.res
     raw = np.asarray(grid.raw).reshape((res,) * 3)
     nonempty = marched_nonempty(raw, negligible_raw(grid.activation), allowed, factor)
     if nonempty.shape[0] < 2:
         return None
-    solid = marched_solid(grid.sigma_numpy(), grid.voxel_size, factor) & nonempty
-    return Occupancy.from_nodes(nonempty, solid, SOLID_CELL_DEPTH * factor / grid.voxel_size)
+    if not solid:
+        return Occupancy.from_nodes(nonempty)
+    inside = marched_solid(grid.sigma_numpy(), grid.voxel_size, factor) & nonempty
+    return Occupancy.from_nodes(nonempty, inside, SOLID_CELL_DEPTH * factor / grid.voxel_size)
 
 
 def sparse_occupancy(grid: DensityGrid, mode: str, factor: int,
-                     allowed: np.ndarray | None = None):
+                     allowed: np.ndarray | None = None, solid: bool = True):
     """``(occupancy, share)``: the occupancy a step or a prediction marches with under
     ``model.sparse = mode``, None where it marches every cell (:func:`sparse_pays`), and
-    the share of occupied cells (1.0 where none was built)."""
+    the share of occupied cells (1.0 where none was built); ``solid`` as for
+    :func:`grid_occupancy`."""
     if mode == "never" or (mode == "auto" and grid.res * factor < SPARSE_MIN_RES):
         return None, 1.0  # not worth building: every cell is marched
-    occupancy = grid_occupancy(grid, factor, allowed)
+    occupancy = grid_occupancy(grid, factor, allowed, solid)
     if occupancy is None:
         return None, 1.0
     return (occupancy if sparse_pays(mode, occupancy.res, occupancy.share) else None,

@@ -27,7 +27,7 @@ from .config import FitConfig, marched_factor, schedule_for
 from .configfile import save_toml
 from .depth_map import DepthMapResult, as_density, fit_depth_map, mesh_of, nearest_resampled
 from .enclosed import fill_enclosed
-from .evaluate import Evaluator, Metrics, RunMetrics, heldout_metrics
+from .evaluate import Evaluator, Metrics, RunMetrics
 from .evidence import TrainingError, prune_unsupported, undetermined
 from .frames import FrameSet, load_frames
 from .mesh import extract
@@ -157,9 +157,7 @@ def _candidate(state: FitState) -> Candidate:
     if state.depth is not None:
         heldout = dict(state.depth.heldout)
     else:
-        ev = state.evaluator
-        heldout = heldout_metrics(ev.model(), ev.view(state.grid), state.dataset, ev.heldout,
-                                  ev.occupancy(state.grid))
+        heldout = state.evaluator.heldout_of(state.grid)
     return Candidate(state.method, state.grid, state.mesh, state.trainer, state.depth,
                      dict(state.prune), list(state.times["stages_s"]), heldout)
 
