@@ -96,9 +96,8 @@ def solid_parts(sigma: np.ndarray, level: float) -> tuple[np.ndarray, int]:
 class TrainingError:
     """Squared mask error of a grid over the pixels of up to :data:`FRAMES_PER_LIGHT`
     training frames per light and :data:`MAX_FRAMES` in all (working resolution);
-    ``frames`` is how many. ``sparse`` is
-    the fit's ``model.sparse``: a large grid is predicted on the sparse path, as it was
-    fitted."""
+    ``frames`` is how many. ``sparse`` is the fit's ``model.sparse``: a large grid is
+    predicted on the sparse path, as it was fitted."""
 
     def __init__(self, model: ShadowModel, frames: FrameSet, supersample: int,
                  sparse: str = "never"):
