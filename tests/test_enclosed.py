@@ -59,6 +59,17 @@ def test_the_outline_hull_of_a_shell_open_underneath_holds_its_hollow(setting):
     assert not hull[far].any()
 
 
+def test_the_outline_hull_among_some_nodes_is_the_whole_hull_there(setting):
+    ds, frames, error = setting
+    grid = _open_box(ds.bounds)
+    among = np.zeros((RES,) * 3, bool)
+    among[::2, 1::3] = True
+    whole = outline_hull(grid, error, frames)
+    part = outline_hull(grid, error, frames, among=among)
+    assert whole[among].any() and not part[~among].any()
+    np.testing.assert_array_equal(part[among], whole[among])
+
+
 class _Judge(TrainingError):
     """The real outlines, and an error that only asks whether the hollow is filled."""
 

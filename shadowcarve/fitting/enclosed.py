@@ -53,12 +53,18 @@ class FillReport:
                 "error_change_px": rounded_px(self.error_change)}
 
 
-def outline_hull(grid: DensityGrid, error: TrainingError, frames: FrameSet) -> np.ndarray:
+def outline_hull(grid: DensityGrid, error: TrainingError, frames: FrameSet,
+                 among: np.ndarray | None = None) -> np.ndarray:
     """The nodes of ``grid`` inside its outline in every training camera that sees them.
 
     The outline is where a camera ray's opacity through the marched grid (as the error
     marches it) exceeds :data:`OUTLINE_OPACITY`, at the working resolution; a node is
     tested at the pixel it projects into.
+
+    Parameters
+    ----------
+    among : numpy.ndarray, optional
+        bool (R, R, R): test only these nodes (the others come back False).
 
     Returns
     -------
@@ -69,7 +75,9 @@ def outline_hull(grid: DensityGrid, error: TrainingError, frames: FrameSet) -> n
     intr = frames.intrinsics
     cameras = np.unique(frames.frame_camera[frames.train])
     origins, directions = frames.rays()
-    nodes = grid.node_points().reshape(-1, 3)
+    points = grid.node_points().reshape(-1, 3)
+    tested = np.arange(len(points)) if among is None else np.flatnonzero(among.ravel())
+    nodes = points[tested]
     inside = np.ones(len(nodes), bool)
     with dr.suspend_grad():
         sigma = view.sigma()
@@ -86,7 +94,9 @@ def outline_hull(grid: DensityGrid, error: TrainingError, frames: FrameSet) -> n
                 seen = np.isfinite(uv).all(axis=1) & (px[:, 0] >= 0) & (px[:, 0] < intr.w) \
                     & (px[:, 1] >= 0) & (px[:, 1] < intr.h)
                 inside[seen] &= outline[px[seen, 1], px[seen, 0]]
-    return inside.reshape((grid.res,) * 3)
+    out = np.zeros(len(points), bool)
+    out[tested] = inside
+    return out.reshape((grid.res,) * 3)
 
 
 def fill_enclosed(grid: DensityGrid, level: float, error: TrainingError, frames: FrameSet,
@@ -114,7 +124,7 @@ def fill_enclosed(grid: DensityGrid, level: float, error: TrainingError, frames:
     core = ndimage.binary_erosion(solid)
     if not core.any():
         return grid, FillReport(0, 0, 0.0, [])
-    candidates = outline_hull(grid, error, frames) & allowed & ~solid
+    candidates = outline_hull(grid, error, frames, among=allowed & ~solid)
     labels, n = ndimage.label(candidates, structure=np.ones((3, 3, 3), bool))
     # As opaque as the solid's inside is, so the filled mesh's surface is where a fitted
     # one would be.
