@@ -9,6 +9,7 @@ from shadowcarve.elements import Bounds, Receiver
 from shadowcarve.fitting.config import schedule_for
 from shadowcarve.fitting.configfile import merge
 from shadowcarve.fitting.evidence import (
+    _along,
     prune_unsupported,
     receiver_layers,
     solid_parts,
@@ -235,6 +236,15 @@ def test_layers_on_the_floor_are_what_lies_low_away_from_what_stands_on_it():
     # The layers hug the floor whichever way its normal points.
     down = Receiver("floor", FLOOR.center, FLOOR.axis_v, FLOOR.axis_u)
     assert np.array_equal(receiver_layers(solid, grid, [down], 6.0)[0] > 0, layer)
+
+
+def test_coordinates_along_a_direction_are_the_nodes_positions_projected():
+    """What the layer test measures heights and feet with, one axis at a time, is the
+    nodes' positions projected, on a box of unequal sides and a tilted direction."""
+    grid = DensityGrid(Bounds((-0.7, 0.1, -0.2), (0.5, 0.9, 0.4)), 11)
+    origin, direction = np.array([0.2, -0.3, 0.1]), np.array([0.3, 0.9, -0.4])
+    np.testing.assert_allclose(_along(grid, origin, direction),
+                               (grid.node_points() - origin) @ direction, atol=1e-12)
 
 
 def test_a_layer_no_mask_needs_is_removed_and_its_leg_kept():

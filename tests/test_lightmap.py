@@ -57,6 +57,26 @@ def test_optical_depth_matches_direct_march(name):
         (np.median(err), np.percentile(err, 95), want.max())
 
 
+def test_a_built_map_keeps_its_own_density():
+    """A marched map is a value: building the same geometry through another density
+    leaves it as it was, and the geometry itself holds neither density's maps."""
+    import mitsuba as mi
+
+    res = 24
+    sigma = smooth_sigma(res)
+    smap = DeepShadowMap(LIGHTS["point"], BOUNDS, 32, 0.02)
+    x = mi.Point3f(*np.array([[0.0, 0.3, 0.0], [0.1, 0.2, -0.1]], np.float32).T)
+    with dr.suspend_grad():
+        first = smap.build(mi.Float(sigma.ravel().astype(np.float32)), res)
+        before = np.asarray(first.optical_depth(x))
+        second = smap.build(mi.Float((3.0 * sigma).ravel().astype(np.float32)), res)
+        np.testing.assert_allclose(np.asarray(second.optical_depth(x)), 3.0 * before,
+                                   rtol=1e-3)
+        np.testing.assert_array_equal(np.asarray(first.optical_depth(x)), before)
+    assert before.min() > 0.1
+    assert not hasattr(smap, "tau")
+
+
 @pytest.mark.parametrize("name", ["point", "directional", "point inside"])
 def test_gradient_through_the_light_march(name):
     import mitsuba as mi

@@ -249,16 +249,16 @@ def test_ragged_layouts_are_made_once_per_occupancy():
     for ball in balls:
         occ = Occupancy.from_nodes(ball)
         sigma = mi.Float(np.where(ball, 50.0, 0.0).astype(np.float32).ravel())
-        first = smap.build(sigma, res, occ).layouts
-        again = smap.build(sigma, res, occ).layouts
-        assert all(a is b for a, b in zip(first, again))
+        first = smap.build(sigma, res, occ)
+        again = smap.build(sigma, res, occ)
+        assert all(a is b for a, b in zip(first.layouts, again.layouts))
         fresh = ShadowModel([LIGHTS["point"]], [FLOOR], BOUNDS).shadow_map(0, grid)
-        fresh.build(sigma, res, occ)
-        for mine, theirs in zip(smap.layouts, fresh.layouts):
+        theirs_map = fresh.build(sigma, res, occ)
+        for mine, theirs in zip(again.layouts, theirs_map.layouts):
             np.testing.assert_array_equal(np.asarray(mine.k_first), np.asarray(theirs.k_first))
             np.testing.assert_array_equal(np.asarray(mine.k_stop), np.asarray(theirs.k_stop))
-        np.testing.assert_array_equal(np.asarray(smap.visibility(points)),
-                                      np.asarray(fresh.visibility(points)))
+        np.testing.assert_array_equal(np.asarray(again.visibility(points)),
+                                      np.asarray(theirs_map.visibility(points)))
 
 
 def test_a_sparse_fit_is_the_dense_fit(tmp_path):

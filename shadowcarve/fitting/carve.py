@@ -261,8 +261,8 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
         carved = dr.zeros(mi.Float, res**3)
         sigma = occ * (OPAQUE_PER_VOXEL / grid.voxel_size)
         for light_index, smap in maps.items():
-            smap.build(sigma, res)
-            free = dr.select(smap.visibility(nodes, 1.5 * grid.voxel_size) > 0.5, 1.0, 0.0)
+            marched = smap.build(sigma, res)
+            free = dr.select(marched.visibility(nodes, 1.5 * grid.voxel_size) > 0.5, 1.0, 0.0)
             o, d, t_recv, dark, floor_points, lit_floor = rays[light_index]
             met = _camera_pass(occ, free, carved, o, d, dark, t_recv, bounds, res, step)
             _light_paths(carved, floor_points, lights[light_index], bounds, res, step,

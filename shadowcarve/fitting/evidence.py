@@ -251,7 +251,9 @@ def silent_edits(grid: DensityGrid, raw: np.ndarray, labels: np.ndarray, n: int,
     while queue:
         members = queue.pop(0)
         trial = raw.copy()
-        edit(trial, np.isin(labels, members))
+        chosen = np.zeros(n + 1, bool)
+        chosen[members] = True
+        edit(trial, chosen[labels])  # a table lookup: np.isin sorts a copy of the grid
         after = error(with_raw(grid, trial))
         changes.append(after - base)
         if after - base < min_pixels:
@@ -294,18 +296,16 @@ def receiver_layers(solid: np.ndarray, grid: DensityGrid, receivers, voxels: flo
     n : int
     """
     spacing = grid.extent / grid.res  # (x, y, z)
-    points = grid.node_points()
     centre = 0.5 * (np.asarray(grid.bounds.lo) + np.asarray(grid.bounds.hi))
     layer = np.zeros(solid.shape, bool)
     for rec in receivers:
         normal = rec.normal if np.dot(centre - rec.center, rec.normal) >= 0 else -rec.normal
-        rel = points - np.asarray(rec.center)
         step = float(np.abs(normal) @ spacing)
-        height = rel @ normal / step
+        height = _along(grid, rec.center, normal) / step
         axes = [np.asarray(a) / np.linalg.norm(a) for a in (rec.axis_u, rec.axis_v)]
         half = [float(np.linalg.norm(a)) for a in (rec.axis_u, rec.axis_v)]
         steps = [float(np.abs(a) @ spacing) for a in axes]
-        coords = [rel @ a for a in axes]
+        coords = [_along(grid, rec.center, a) for a in axes]
         within = (np.abs(coords[0]) <= half[0] + steps[0]) & \
             (np.abs(coords[1]) <= half[1] + steps[1])
         # Feet on the plane, in cells one node spacing wide: counted from the lowest
@@ -318,6 +318,16 @@ def receiver_layers(solid: np.ndarray, grid: DensityGrid, receivers, voxels: flo
         feet = ndimage.binary_dilation(feet, np.ones((3, 3), bool))
         layer |= low & ~feet[cells[0], cells[1]]
     return ndimage.label(layer, structure=np.ones((3, 3, 3), bool))
+
+
+def _along(grid: DensityGrid, origin, direction) -> np.ndarray:
+    """``(p - origin) . direction`` at every node ``p`` of ``grid``, float64 (R, R, R)
+    [z, y, x]: summed from one axis at a time, so that no (R, R, R, 3) array of positions
+    is made (a 256³ grid's would take 400 MB, and its differences as much again)."""
+    lo, res = np.asarray(grid.bounds.lo), grid.res
+    axis = [lo[a] + (np.arange(res) + 0.5) * (grid.extent[a] / res) - origin[a] for a in range(3)]
+    x, y, z = (direction[a] * axis[a] for a in range(3))
+    return z[:, None, None] + y[None, :, None] + x[None, None, :]
 
 
 def undetermined(hull: np.ndarray, solid: np.ndarray, picture=None) -> dict:

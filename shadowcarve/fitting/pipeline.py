@@ -23,6 +23,7 @@ from ..data.cache import resolve_dataset
 from ..data.dataset import Dataset, load_dataset
 from ..elements import Bounds
 from ..model.grid import DensityGrid
+from ..model.jit import release_cached_memory
 from .config import FitConfig, marched_factor, schedule_for
 from .configfile import save_toml
 from .depth_map import DepthMapResult, as_density, fit_depth_map, mesh_of, nearest_resampled
@@ -190,6 +191,7 @@ def fit_density(state: FitState, out=None, resume: bool = False, on_stage=None,
         if out is not None:
             trainer.save(Path(out) / CHECKPOINT, stamp)
     state.trainer, state.times["stages_s"] = trainer, trainer.history.stage_times
+    release_cached_memory()  # the edits allocate other sizes than the steps
     state.prune = prune(state.evaluator, trainer, frames, cfg) \
         if cfg.evidence.prune or cfg.evidence.fill else {}
     if cfg.evidence.refine_steps > 0:

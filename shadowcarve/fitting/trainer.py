@@ -22,7 +22,7 @@ from scipy import ndimage
 from ..elements import Bounds, Light, Receiver
 from ..files import atomically
 from ..model.grid import DensityGrid
-from ..model.jit import float_array, point_array, uint_array, vector_array
+from ..model.jit import float_array, point_array, release_cached_memory, uint_array, vector_array
 from ..model.occupancy import Occupancy
 from ..model.shadow import ShadowModel
 from . import regularizers
@@ -130,7 +130,8 @@ class Trainer:
 
     def occupancy(self, allowed: np.ndarray | None) -> Occupancy | None:
         """The cells of the marched grid that can hold density (:func:`marched_nonempty`),
-        or None where the step marches them all (``model.sparse``, :func:`.fit_occupancy.sparse_pays`)."""
+        or None where the step marches them all (``model.sparse``,
+        :func:`.fit_occupancy.sparse_pays`)."""
         if self.grid is None:
             self.occupied_share = 1.0
             return None
@@ -246,6 +247,7 @@ class Trainer:
         elif self.grid.res != stage.resolution:
             self.adam = self.adam.resampled(self.grid.res, stage.resolution)
             self.grid = self.grid.upsampled(stage.resolution)
+            release_cached_memory()
 
     def refine(self, iterations: int, on_step=None) -> None:
         """``iterations`` more steps of the last stage at its final learning rate, from the

@@ -29,6 +29,14 @@ import numpy as np
 ALIGNMENT = 64
 
 
+def release_cached_memory() -> None:
+    """Give Dr.Jit's cache of freed allocations back to the system. Dr.Jit keeps freed
+    blocks for reuse by size, so after a change of grid (a finer stage, the edits after
+    the stages) the last grid's blocks would stay in the process beside the new ones."""
+    dr.sync_thread()
+    dr.flush_malloc_cache()
+
+
 def padded_size(n: int) -> int:
     """The least ``m * 2**k >= n`` with ``8 <= m < 16`` (``n`` itself below 16): at most
     12.5 % more than ``n``, and one of few values over any range of sizes."""

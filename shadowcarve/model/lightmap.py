@@ -346,7 +346,10 @@ class LightMarch(dr.CustomOp):
 
 
 class DeepShadowMap:
-    """The optical depth from one light, as textures over its views.
+    """A light's shadow-map geometry: its views and light rays over the box, and the
+    ragged layouts of the last occupancy. :meth:`build` marches a density through it and
+    returns the optical depths as a :class:`MarchedShadowMap`; the geometry keeps none of
+    them, so a cached geometry holds no density's maps once their prediction is done.
 
     Parameters
     ----------
@@ -364,13 +367,6 @@ class DeepShadowMap:
         self.light, self.bounds = light, bounds
         self.views = light_views(light, bounds, res, step)
         self.rays = [view_rays(v, bounds, receivers) for v in self.views]
-        self.tau: list = []
-        """Per view, the marched optical depths: the dense map (``res * res`` rays by
-        :func:`stored_slices` slices, ray-major) or, on the sparse path, a ragged one
-        (:mod:`shadowcarve.model.ragged`; :meth:`dense_tau` expands either)."""
-        self.layouts: list = []
-        """Per view, the ragged map's :class:`RaggedLayout`, or None for a dense map."""
-        self._readers: list = []
         self._ragged: tuple = (None, [])  # (occupancy, its layouts per view)
 
     def ragged_layouts(self, grid_res: int, occupancy) -> list:
@@ -389,36 +385,29 @@ class DeepShadowMap:
             self._ragged = (occupancy, layouts)
         return self._ragged[1]
 
-    def build(self, sigma, grid_res: int, occupancy=None) -> "DeepShadowMap":
+    def build(self, sigma, grid_res: int, occupancy=None) -> "MarchedShadowMap":
         """March every view through ``sigma`` (differentiable) and make its lookups; with
         an ``occupancy``, through its occupied cells only, storing a ragged map."""
         import mitsuba as mi
 
-        self.tau, self.layouts, self._readers = [], [], []
+        tau, readers = [], []
         layouts = [None] * len(self.views) if occupancy is None else \
             self.ragged_layouts(grid_res, occupancy)
         packed = pack([dr.detach(sigma)], grid_res, occupancy)  # shared by the views
         for view, rays, layout in zip(self.views, self.rays, layouts):
             stored = stored_slices(view)
-            tau = dr.custom(LightMarch, sigma, rays, view, grid_res, occupancy, layout, packed)
+            marched = dr.custom(LightMarch, sigma, rays, view, grid_res, occupancy, layout,
+                                packed)
             if layout is None:
-                tensor = mi.TensorXf(tau, shape=(view.res, view.res, stored, 1))
+                tensor = mi.TensorXf(marched, shape=(view.res, view.res, stored, 1))
                 texture = mi.Texture3f(tensor, filter_mode=dr.FilterMode.Linear,
                                        wrap_mode=dr.WrapMode.Clamp)
-                self._readers.append(lambda c, own, t=texture: t.eval(c, own)[0])
+                readers.append(lambda c, own, t=texture: t.eval(c, own)[0])
             else:
-                self._readers.append(lambda c, own, lay=layout, t=tau, n=view.res, s=stored:
-                                     lookup(lay, t, c, n, s, own))
-            self.tau.append(tau)
-            self.layouts.append(layout)
-        return self
-
-    def dense_tau(self, k: int):
-        """View ``k``'s map as dense storage, whichever way it is stored; differentiable."""
-        layout = self.layouts[k]
-        if layout is None:
-            return self.tau[k]
-        return layout.dense(self.tau[k], stored_slices(self.views[k]))
+                readers.append(lambda c, own, lay=layout, t=marched, n=view.res, s=stored:
+                               lookup(lay, t, c, n, s, own))
+            tau.append(marched)
+        return MarchedShadowMap(self, tau, list(layouts), readers)
 
     def coordinates(self, view: LightView, x, bias=0.0):
         """Texture coordinates of world points in ``view``, whether the view owns them,
@@ -453,6 +442,38 @@ class DeepShadowMap:
         coords = mi.Point3f(dr.fma(r - start, scale, offset), (u - u0) / (u1 - u0),
                             (v - v0) / (v1 - v0))
         return coords, own, r
+
+
+class MarchedShadowMap:
+    """The optical depth from one light through one density, as textures over the views
+    of its :class:`DeepShadowMap` (what :meth:`DeepShadowMap.build` returns).
+
+    Attributes
+    ----------
+    geometry : DeepShadowMap
+        The views and light rays marched.
+    tau : list
+        Per view, the marched optical depths: the dense map (``res * res`` rays by
+        :func:`stored_slices` slices, ray-major) or, on the sparse path, a ragged one
+        (:mod:`shadowcarve.model.ragged`; :meth:`dense_tau` expands either).
+    layouts : list
+        Per view, the ragged map's :class:`RaggedLayout`, or None for a dense map.
+    """
+
+    def __init__(self, geometry: DeepShadowMap, tau: list, layouts: list, readers: list):
+        self.geometry, self.tau, self.layouts, self._readers = geometry, tau, layouts, readers
+        self.light, self.views, self.rays = geometry.light, geometry.views, geometry.rays
+
+    def coordinates(self, view: LightView, x, bias=0.0):
+        """:meth:`DeepShadowMap.coordinates`."""
+        return self.geometry.coordinates(view, x, bias)
+
+    def dense_tau(self, k: int):
+        """View ``k``'s map as dense storage, whichever way it is stored; differentiable."""
+        layout = self.layouts[k]
+        if layout is None:
+            return self.tau[k]
+        return layout.dense(self.tau[k], stored_slices(self.views[k]))
 
     def optical_depth(self, x, bias=0.0):
         """Optical depth from world points ``x`` (mi.Point3f) to the light; differentiable.

@@ -40,7 +40,7 @@ from ..elements import Bounds, Light, Receiver
 from .falling import falling_length
 from .grid import DensityGrid
 from .jit import opaque_float, point3, vector3
-from .lightmap import DeepShadowMap, stored_slices
+from .lightmap import DeepShadowMap, MarchedShadowMap, stored_slices
 from .march import march, occupied_part
 from .rays import box_interval, receiver_hit, segments
 
@@ -133,7 +133,8 @@ class ShadowModel:
         return grid.voxel_size / self.config.samples_per_voxel
 
     def shadow_map(self, light_index: int, grid: DensityGrid) -> DeepShadowMap:
-        """The (cached) shadow-map geometry of a light at this grid resolution."""
+        """The (cached) shadow-map geometry of a light at this grid resolution; it keeps
+        no marched map, so the cache holds geometry only."""
         key = (light_index, grid.res)
         if key not in self._maps:
             res = max(8, int(round(self.config.light_res_factor * grid.res)))
@@ -200,7 +201,7 @@ class ShadowModel:
         # host, so the step needs no synchronisation (and can be frozen).
         return seg, int(np.ceil(self.diagonal / step)) + 1
 
-    def _node_visibility(self, smap: DeepShadowMap, grid: DensityGrid, sigma, light_index,
+    def _node_visibility(self, smap: MarchedShadowMap, grid: DensityGrid, sigma, light_index,
                          occupancy):
         """The light's visibility at the grid nodes; with an occupancy only at the corners
         of its occupied cells (the rest is never read), zero elsewhere."""
@@ -265,7 +266,7 @@ class ShadowModel:
         same_side = dr.dot(normal, to_light) * dr.dot(normal, -view_dir) > 0
         return dr.select(same_side, 1.0, 0.0)
 
-    def _depth_test(self, smap: DeepShadowMap, x):
+    def _depth_test(self, smap: MarchedShadowMap, x):
         """The seed's soft depth comparison against the light's expected-distance map."""
         import mitsuba as mi
 
