@@ -31,7 +31,7 @@ from scipy import ndimage
 
 from ..elements import Receiver
 from ..model.grid import DensityGrid
-from ..model.jit import float_array, point_array, release_cached_memory, vector_array
+from ..model.jit import float_array, point_array, vector_array
 from ..model.shadow import ShadowModel
 from .fit_occupancy import sparse_occupancy
 from .frames import FrameSet
@@ -144,14 +144,6 @@ class TrainingError:
 
     def __call__(self, grid: DensityGrid) -> float:
         view, occupancy = self.view(grid)
-        total = self._squared_error(view, occupancy)
-        if occupancy is not None:
-            # Each tested grid has its own occupancy, hence its own array sizes: once
-            # freed, a large grid's blocks would stay cached beside the next grid's.
-            release_cached_memory()
-        return total
-
-    def _squared_error(self, view: DensityGrid, occupancy) -> float:
         total = 0.0
         with dr.suspend_grad():
             sigma = view.sigma()

@@ -32,8 +32,7 @@ ALIGNMENT = 64
 def release_cached_memory() -> None:
     """Give Dr.Jit's cache of freed allocations back to the system. Dr.Jit keeps freed
     blocks for reuse by size, so after a change of grid (a finer stage, the edits after
-    the stages, each grid the edits test) the last grid's blocks would stay in the
-    process beside the new ones."""
+    the stages) the last grid's blocks would stay in the process beside the new ones."""
     dr.sync_thread()
     dr.flush_malloc_cache()
 
