@@ -91,9 +91,10 @@ def plate(tmp_path_factory):
     return load_dataset(folder / "data")
 
 
-def test_a_hull_that_misses_the_shadows_is_carved_again(plate):
+def test_the_hull_keeps_a_plate_lit_on_top(plate):
     """The shadow-volume start carves a plate lit on top away (its shadowed floor is seen
-    lit, through it); the hull check notices and carving from the full box keeps it."""
+    lit, through it) while the plate's shadow stays cast by its rim; the fit's hull is
+    carved from the full box and keeps it."""
     from shadowcarve.fitting.evaluate import Evaluator
     from shadowcarve.fitting.presets import resolve
     from shadowcarve.fitting.start import checked_hull, choose_bounds
@@ -107,11 +108,85 @@ def test_a_hull_that_misses_the_shadows_is_carved_again(plate):
     inside = np.all(np.abs(centres - [0.0, 0.025, 0.0]) < [0.3, 0.025, 0.24], axis=1)
     assert inside.sum() > 50
 
-    first = carving.carve(frames, plate.lights, plate.receivers, bounds, res, 20)
+    first = carving.carve(frames, plate.lights, plate.receivers, bounds, res, 20,
+                          shadow_volume_start=True)
     assert np.mean(first.ravel()[inside]) < 0.5
     hull, check = checked_hull(plate, frames, bounds, cfg, Evaluator(plate, frames, bounds, cfg))
-    assert check["trusted"] and check["carving"] != "shadow volume"
+    assert check["trusted"]
     assert np.mean(hull.ravel()[inside]) > 0.9
+
+
+CONE_AND_BOX = (
+    '<shape type="ply" id="cone"><string name="filename" value="cone.ply"/></shape>'
+    '<shape type="cube" id="box"><transform name="to_world"><scale value="0.1"/>'
+    '<translate x="0.45" y="0.1" z="0.3"/></transform></shape>')
+
+
+@pytest.fixture(scope="module")
+def lit_cone(tmp_path_factory):
+    """A cone (radius 0.25, height 0.7) under a light 78 degrees high, steeper than its
+    sides: lit all over, it casts no shadow beyond its base; a box beside it casts one.
+    60 views of 128 px, so that light paths at the cone's side graze it within a voxel."""
+    import trimesh
+
+    from shadowcarve.scene.loader import load_scene
+    from shadowcarve.synthesis.synthesize import synthesize
+
+    from .conftest import FLOOR, write_scene
+
+    folder = tmp_path_factory.mktemp("lit_cone")
+    cone = trimesh.creation.cone(0.25, 0.7, sections=64)
+    cone.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
+    (folder / "scene").mkdir()
+    cone.export(folder / "scene" / "cone.ply")
+    sidecar = """
+        receivers = ["floor"]
+        [camera]
+        width = 128
+        height = 128
+        fov_deg = 40.0
+        [orbit]
+        views = 60
+        radius = 3.0
+        elevation_deg = [15.0, 65.0]
+        target = [0.0, 0.3, 0.0]
+    """
+    light = point_lights(0.67, 3.13, [30])
+    scene = load_scene(write_scene(folder / "scene", FLOOR + CONE_AND_BOX + light, sidecar))
+    synthesize(scene, folder / "data")
+    return load_dataset(folder / "data")
+
+
+def cone_kept(ds, res: int, shadow_volume_start: bool = False, sight_clearance: int = 0) -> float:
+    """The share of the cone's voxel centres that carving keeps."""
+    frames = load_frames(ds, 128, 10)
+    bounds = clip_to_receivers(ds.bounds, ds, frames)
+    hull = carving.carve(frames, ds.lights, ds.receivers, bounds, res, 20,
+                         shadow_volume_start=shadow_volume_start,
+                         sight_clearance=sight_clearance)
+    p = DensityGrid(bounds, res).node_positions()
+    x, y, z = np.asarray(p.x), np.asarray(p.y), np.asarray(p.z)
+    inside = (y > 0) & (np.hypot(x, z) < 0.25 * (1 - y / 0.7))
+    assert inside.sum() > 100
+    return float(hull.ravel()[inside].mean())
+
+
+@pytest.mark.parametrize("res", [16, 24])
+def test_a_sight_clearance_keeps_an_object_lit_all_over(lit_cone, res):
+    assert cone_kept(lit_cone, res, sight_clearance=1) == 1.0
+
+
+def test_carving_without_a_sight_clearance_eats_an_object_lit_all_over(lit_cone):
+    """What the clearance prevents (so the test above can fail): light paths that graze the
+    cone carve a voxel of it, rays let through those holes reach lit floor behind and carve
+    their light paths deeper, round after round."""
+    assert cone_kept(lit_cone, 16, sight_clearance=0) < 0.8
+
+
+def test_the_shadow_volume_start_carves_an_object_lit_all_over(lit_cone):
+    """Why the fit's hull does not start from the shadow volume: the floor under the cone
+    is seen lit (through the cone), so the cone's voxels are left out of it."""
+    assert cone_kept(lit_cone, 16, shadow_volume_start=True) < 0.5
 
 
 def test_the_report_says_when_the_hull_was_carved_again():
@@ -120,7 +195,8 @@ def test_the_report_says_when_the_hull_was_carved_again():
     def text(**hull):
         return " ".join(evidence_lines({"hull": hull}))
 
-    assert "Carved hull" not in text(carving="shadow volume", shadow_recall=1.0, trusted=True)
-    assert "full box" in text(carving="full box", shadow_recall=0.97, trusted=True)
+    assert "Carved hull" not in text(carving="full box", shadow_recall=0.97, trusted=True)
+    assert "twice as fine" in text(carving="full box, twice as fine", shadow_recall=0.95,
+                                   trusted=True)
     assert "whole box" in text(carving="full box, twice as fine", shadow_recall=0.6,
                                trusted=False)

@@ -173,7 +173,7 @@ CONFIG_KEYS = {"": ["method", "shadow_test", "seed", "bounds", "bounds_from", "e
                     "bogus"],
                "data": ["image_size", "min_image_size", "max_thin_fraction", "holdout_every",
                         "views"],
-               "carve": ["resolution", "iterations", "start_margin"],
+               "carve": ["resolution", "iterations", "start_margin", "sight_clearance"],
                "optim": ["rays_per_batch", "shadow_tiles", "lr_decay", "beta1", "beta2",
                          "init_opacity", "start"],
                "reg": ["tv", "area_step", "hull", "silhouette"],

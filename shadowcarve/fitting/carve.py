@@ -1,18 +1,18 @@
 """Conservative shadow carving: remove only the space that lit evidence proves empty.
 
 In the spirit of Savarese et al. (2007). The hull ``H`` always contains the
-object, so "empty in H" implies "truly empty". It starts (given at least
-:data:`MIN_CAMERAS_FOR_SHADOW_VOLUME` cameras) as the intersection, over lights,
-of the light's *shadow volume*: every object point's light ray goes
-on to the floor inside the object's cast shadow, so a voxel whose light ray
-reaches a floor point that some camera sees and no camera sees dark cannot be
-occupied. (A truly shadowed floor point is dark in every camera that sees it
-directly, and cameras that see it through the object see the object's dark side
-from the far side of the light; a floor point that no camera sees keeps its
-voxels.) Then each round:
+object, so "empty in H" implies "truly empty". It starts as the full box, or (for
+the rough hull that finds bounds, given at least :data:`MIN_CAMERAS_FOR_SHADOW_VOLUME`
+cameras) as the intersection, over lights, of the light's *shadow volume*: every
+object point's light ray goes on to the floor inside the object's cast shadow, so a
+voxel whose light ray reaches a floor point that some camera sees and no camera sees
+dark is taken to be empty. That start rests on a premise, that a shadowed floor
+point is seen dark or not at all, which an object lit on top breaks: the floor it
+covers is seen lit, through it. Then each round:
 
 1. **Lit floor.** A pixel that is lit (mask 0) and whose camera ray reaches a
-   receiver through space H already proved empty sees that receiver point, lit:
+   receiver through space H already proved empty (passing ``sight_clearance``
+   voxels clear of H, where that is asked), sees that receiver point, lit:
    the light path from it to the light is empty. Carve it.
 2. **Dark pixels.** A pixel in shadow sees a surface that is not lit. If the
    first voxel of H along its ray has a light path that is free in H (hence truly
@@ -80,10 +80,11 @@ def _light_paths(carved, origin, light: Light, bounds: Bounds, res: int, step: f
     dr.while_loop((mi.UInt32(0), t_in + 0.5 * step), lambda k, t: active & (k < n), body)
 
 
-def _camera_pass(occ, free, carved, origin, direction, dark, t_stop, bounds, res, step):
+def _camera_pass(occ, free, carved, origin, direction, dark, t_stop, bounds, res, step,
+                 near=None):
     """March camera rays through the hull; carve dark pixels' free leading voxels.
 
-    Returns whether each ray meets the hull before ``t_stop``.
+    Returns whether each ray meets ``near`` (the hull itself by default) before ``t_stop``.
     """
     import mitsuba as mi
 
@@ -94,6 +95,8 @@ def _camera_pass(occ, free, carved, origin, direction, dark, t_stop, bounds, res
     lo, ext = point3(bounds.lo), vector3(np.asarray(bounds.hi) - np.asarray(bounds.lo))
     n = mi.UInt32(dr.ceil(dr.maximum(t_out - t_in, 0.0) / step))
 
+    near = occ if near is None else near
+
     def body(k, t, met, carving):
         idx = _voxel((dr.fma(direction, t, origin) - lo) / ext, res)
         occupied = dr.gather(mi.Float, occ, idx) > 0.5
@@ -101,7 +104,7 @@ def _camera_pass(occ, free, carved, origin, direction, dark, t_stop, bounds, res
         carve = carving & occupied & lit_ok
         dr.scatter(carved, 1.0, idx, carve)
         carving &= ~(occupied & ~lit_ok)
-        return k + 1, t + step, met | occupied, carving
+        return k + 1, t + step, met | (dr.gather(mi.Float, near, idx) > 0.5), carving
 
     # A lane is done at its segment's end, or once it has met the hull and stopped
     # carving: nothing after that can change its outputs, so it leaves the loop.
@@ -224,7 +227,7 @@ def _evidence_rays(frames: FrameSet, sel: np.ndarray, receivers, lit_px, dark_px
 
 def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], bounds: Bounds,
           res: int, iterations: int, progress=None, dark_fraction: float = 0.0,
-          shadow_volume_start: bool = True) -> np.ndarray:
+          shadow_volume_start: bool = True, sight_clearance: int = 0) -> np.ndarray:
     """The carved hull: occupancy of ``res^3`` voxels over ``bounds``, bool [z, y, x].
 
     ``dark_fraction`` > 0 trades conservativeness for tightness in the initial
@@ -232,6 +235,10 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
     ``shadow_volume_start`` the rounds start from the full box: slower to tighten, but
     free of the shadow volume's premise (an object's shadowed floor is seen dark or not
     at all), which an object lit on top whose shadow falls under itself breaks.
+    ``sight_clearance`` > 0 takes a lit pixel to see the receiver only when its ray
+    passes that many voxels clear of the hull: a light path that grazes the object
+    carves a voxel of it, and a ray let through that hole carves the next light path
+    deeper, round after round.
     """
     import mitsuba as mi
 
@@ -260,11 +267,13 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
         before = float(dr.sum(occ)[0])
         carved = dr.zeros(mi.Float, res**3)
         sigma = occ * (OPAQUE_PER_VOXEL / grid.voxel_size)
+        near = occ if sight_clearance == 0 else float_array(ndimage.maximum_filter(
+            np.asarray(occ).reshape((res,) * 3), size=2 * sight_clearance + 1).ravel())
         for light_index, smap in maps.items():
             marched = smap.build(sigma, res)
             free = dr.select(marched.visibility(nodes, 1.5 * grid.voxel_size) > 0.5, 1.0, 0.0)
             o, d, t_recv, dark, floor_points, lit_floor = rays[light_index]
-            met = _camera_pass(occ, free, carved, o, d, dark, t_recv, bounds, res, step)
+            met = _camera_pass(occ, free, carved, o, d, dark, t_recv, bounds, res, step, near)
             _light_paths(carved, floor_points, lights[light_index], bounds, res, step,
                          lit_floor & ~met)
         occ = dr.select(carved > 0, 0.0, occ)

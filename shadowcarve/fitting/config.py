@@ -55,6 +55,10 @@ class CarveConfig:
     a round carves nothing."""
     start_margin: float = field(default=0.05, metadata=_range(0.0, 1.0))
     """Margin of the derived bounds around the carved hull, as a fraction of its extent."""
+    sight_clearance: int = field(default=0, metadata=_range(0, 4))
+    """Voxels a lit pixel's ray must pass clear of the hull to count as seeing the floor
+    (0: none). 1 keeps an object lit all over that grazing light paths eat from its side,
+    and leaves the hull looser around every thin part (docs/validation.md)."""
 
 
 @dataclass(frozen=True)

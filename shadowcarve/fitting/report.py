@@ -108,9 +108,9 @@ def evidence_lines(metrics: dict) -> list[str]:
     """What the masks did not decide: pruned parts and the open part of the hull."""
     lines = []
     hull = metrics.get("hull", {})
-    if hull.get("carving", "shadow volume") != "shadow volume":
-        lines.append(f"Carved hull: carved from the {hull['carving']} (the shadow-volume start "
-                     "missed observed shadows; docs/fit.md step 3); it casts "
+    if hull.get("carving") == "full box, twice as fine":
+        lines.append("Carved hull: carved again twice as fine (the first missed observed "
+                     "shadows; docs/fit.md step 3); it casts "
                      f"{100 * hull['shadow_recall']:.0f} % of them"
                      + ("." if hull.get("trusted", True) else ", too few: the fit acted in "
                         "the whole box."))

@@ -76,11 +76,11 @@ def hull_grid(hull: np.ndarray, bounds: Bounds) -> DensityGrid:
                        grid.activation)
 
 
-#: How a hull is carved, in order, until one casts the observed shadows: carving's own
-#: start, then the full box (no premise), then the full box on a grid twice as fine,
-#: pooled back (a voxel occupied if any of its eight is), for objects as thin as a voxel.
-CARVINGS = (("shadow volume", True, 1), ("full box", False, 1),
-            ("full box, twice as fine", False, 2))
+#: How a hull is carved, in order, until one casts the observed shadows: from the full
+#: box, then on a grid twice as fine pooled back (a voxel occupied if any of its eight
+#: is), since carving errs by up to a voxel at the surface, which a plate one voxel thick
+#: does not survive.
+CARVINGS = (("full box", 1), ("full box, twice as fine", 2))
 
 
 def checked_hull(dataset: Dataset, frames: FrameSet, bounds: Bounds, cfg: FitConfig,
@@ -89,18 +89,19 @@ def checked_hull(dataset: Dataset, frames: FrameSet, bounds: Bounds, cfg: FitCon
     ``shadow_recall`` (the share of the observed shadows it casts), whether it is
     ``trusted`` and which of :data:`CARVINGS` made it.
 
-    A hull that misses observed shadows did not contain the object. Carving's
-    shadow-volume start assumes an object's shadowed floor is seen dark or not at all,
-    which an object lit on top whose shadow falls under itself (a plate under a high
-    light) breaks; and carving errs by up to a voxel at the surface, which a plate one
-    voxel thick does not survive. So such a hull is carved again without the premise,
-    then finer. If every hull misses them, the fit acts in the whole box.
+    Carving starts from the full box: the shadow-volume start assumes an object's
+    shadowed floor is seen dark or not at all, which every object lit on top breaks (its
+    covered floor is seen lit, through it), and the parts it then carves away need not
+    be missed by the shadows (a disc's middle, a cone lit all over). A hull that misses
+    observed shadows did not contain the object: it is carved again finer, and if that
+    one misses them too, the fit acts in the whole box.
     """
     res = cfg.carve.resolution
     check = TrainingError(evaluator.model(False), frames, 1)
-    for name, shadow_volume_start, factor in CARVINGS:
+    for name, factor in CARVINGS:
         hull = carve(frames, dataset.lights, dataset.receivers, bounds, factor * res,
-                     cfg.carve.iterations, shadow_volume_start=shadow_volume_start)
+                     cfg.carve.iterations, shadow_volume_start=False,
+                     sight_clearance=cfg.carve.sight_clearance)
         if factor > 1:
             hull = hull.reshape(res, factor, res, factor, res, factor).any(axis=(1, 3, 5))
         recall = check.shadow_recall(hull_grid(hull, bounds))
