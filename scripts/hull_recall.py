@@ -9,7 +9,7 @@ dataset's bounds, the default preset's working images and rounds) and tests the
 carving grid's voxel centres against the mesh: recall (the share of the object's
 centres the hull keeps; carving is meant to keep all) and precision (the share of
 the hull's centres inside the object). ``--start`` and ``--clearance`` choose
-carving's start and sight clearance (``shadowcarve.fitting.carve``).
+carving's start, sight clearance and floor consensus (``shadowcarve.fitting.carve``).
 """
 
 from __future__ import annotations
@@ -28,6 +28,8 @@ def main() -> int:
     parser.add_argument("--start", choices=["full-box", "shadow-volume"], default="full-box")
     parser.add_argument("--clearance", type=int, default=None,
                         help="sight clearance in voxels (default: the default preset's)")
+    parser.add_argument("--floor-consensus", type=float, default=None,
+                        help="floor consensus share (default: the default preset's)")
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
     from shadowcarve.backend import init
@@ -44,13 +46,15 @@ def main() -> int:
     from shadowcarve.fitting.start import choose_bounds
 
     print(f"start {args.start}\n")
-    print("| dataset | voxels | clearance | recall | precision | time (s) |\n"
-          "|---|---|---|---|---|---|")
+    print("| dataset | voxels | clearance | consensus | recall | precision | time (s) |\n"
+          "|---|---|---|---|---|---|---|")
     for root in args.datasets:
         ds = load_dataset(root)
         cfg = resolve("default", lights=len(ds.lights))
         res = args.res or cfg.carve.resolution
         clearance = cfg.carve.sight_clearance if args.clearance is None else args.clearance
+        consensus = cfg.carve.floor_consensus if args.floor_consensus is None \
+            else args.floor_consensus
         frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views,
                              cfg.data.min_image_size, cfg.data.max_thin_fraction)
         bounds, _ = choose_bounds(ds, frames, cfg)
@@ -61,11 +65,12 @@ def main() -> int:
         t0 = time.perf_counter()
         hull = carving.carve(frames, ds.lights, ds.receivers, bounds, res, cfg.carve.iterations,
                              shadow_volume_start=args.start == "shadow-volume",
-                             sight_clearance=clearance)
+                             sight_clearance=clearance, floor_consensus=consensus)
         seconds = time.perf_counter() - t0
         kept = np.count_nonzero(hull & truth)
-        print(f"| {Path(root).name} | {res}³ | {clearance} | {kept / max(1, truth.sum()):.3f} | "
-              f"{kept / max(1, hull.sum()):.3f} | {seconds:.1f} |", flush=True)
+        print(f"| {Path(root).name} | {res}³ | {clearance} | {consensus} | "
+              f"{kept / max(1, truth.sum()):.3f} | {kept / max(1, hull.sum()):.3f} | "
+              f"{seconds:.1f} |", flush=True)
     return 0
 
 

@@ -157,13 +157,12 @@ def lit_cone(tmp_path_factory):
     return load_dataset(folder / "data")
 
 
-def cone_kept(ds, res: int, shadow_volume_start: bool = False, sight_clearance: int = 0) -> float:
-    """The share of the cone's voxel centres that carving keeps."""
+def cone_kept(ds, res: int, **rules) -> float:
+    """The share of the cone's voxel centres that carving (with ``rules``) keeps."""
     frames = load_frames(ds, 128, 10)
     bounds = clip_to_receivers(ds.bounds, ds, frames)
     hull = carving.carve(frames, ds.lights, ds.receivers, bounds, res, 20,
-                         shadow_volume_start=shadow_volume_start,
-                         sight_clearance=sight_clearance)
+                         **{"shadow_volume_start": False, **rules})
     p = DensityGrid(bounds, res).node_positions()
     x, y, z = np.asarray(p.x), np.asarray(p.y), np.asarray(p.z)
     inside = (y > 0) & (np.hypot(x, z) < 0.25 * (1 - y / 0.7))
@@ -176,10 +175,17 @@ def test_a_sight_clearance_keeps_an_object_lit_all_over(lit_cone, res):
     assert cone_kept(lit_cone, res, sight_clearance=1) == 1.0
 
 
+@pytest.mark.parametrize("res", [16, 24])
+def test_a_floor_consensus_keeps_more_of_an_object_lit_all_over(lit_cone, res):
+    """The consensus slows the chain below (floor under the cone is reached clear by few of
+    the rays that reach it) without stopping it at these sizes."""
+    assert cone_kept(lit_cone, res, floor_consensus=0.3) > cone_kept(lit_cone, res) + 0.1
+
+
 def test_carving_without_a_sight_clearance_eats_an_object_lit_all_over(lit_cone):
-    """What the clearance prevents (so the test above can fail): light paths that graze the
-    cone carve a voxel of it, rays let through those holes reach lit floor behind and carve
-    their light paths deeper, round after round."""
+    """What the clearance and the consensus prevent (so the tests above can fail): light
+    paths that graze the cone carve a voxel of it, rays let through those holes reach lit
+    floor behind and carve their light paths deeper, round after round."""
     assert cone_kept(lit_cone, 16, sight_clearance=0) < 0.8
 
 

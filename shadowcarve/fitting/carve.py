@@ -114,6 +114,24 @@ def _camera_pass(occ, free, carved, origin, direction, dark, t_stop, bounds, res
     return met
 
 
+def _agreed(seen, floor_points, t_receiver, grid: DensityGrid, share: float):
+    """``seen`` where at least ``share`` of the rays reaching the same floor cell (a voxel's
+    footprint) are seen: floor under an object is reached clear only by the few rays that
+    graze it through carving's own errors, open floor by most."""
+    points = np.stack([np.asarray(floor_points.x), np.asarray(floor_points.y),
+                       np.asarray(floor_points.z)], axis=1)
+    on_floor = np.isfinite(np.asarray(t_receiver))
+    # Cells over three times the bounds' extent per axis; rays beyond share the edge cells.
+    cell = np.clip(np.floor((points - grid.bounds.lo) / (grid.extent / grid.res)), -grid.res,
+                   2 * grid.res - 1).astype(np.int64) + grid.res
+    side = 3 * grid.res
+    index = (cell[:, 2] * side + cell[:, 1]) * side + cell[:, 0]
+    reaching = np.bincount(index, weights=on_floor.astype(np.float64), minlength=side**3)
+    clear = np.asarray(seen)
+    agreeing = np.bincount(index, weights=clear.astype(np.float64), minlength=side**3)
+    return bool_array(clear & (agreeing[index] >= share * np.maximum(reaching[index], 1.0)))
+
+
 def hull_met(occ, origin, direction, t_stop, bounds: Bounds, res: int):
     """Whether each camera ray meets an occupied voxel of ``occ`` before ``t_stop`` (mi.Bool)."""
     import mitsuba as mi
@@ -227,7 +245,8 @@ def _evidence_rays(frames: FrameSet, sel: np.ndarray, receivers, lit_px, dark_px
 
 def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], bounds: Bounds,
           res: int, iterations: int, progress=None, dark_fraction: float = 0.0,
-          shadow_volume_start: bool = True, sight_clearance: int = 0) -> np.ndarray:
+          shadow_volume_start: bool = True, sight_clearance: int = 0,
+          floor_consensus: float = 0.0) -> np.ndarray:
     """The carved hull: occupancy of ``res^3`` voxels over ``bounds``, bool [z, y, x].
 
     ``dark_fraction`` > 0 trades conservativeness for tightness in the initial
@@ -238,7 +257,9 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
     ``sight_clearance`` > 0 takes a lit pixel to see the receiver only when its ray
     passes that many voxels clear of the hull: a light path that grazes the object
     carves a voxel of it, and a ray let through that hole carves the next light path
-    deeper, round after round.
+    deeper, round after round. ``floor_consensus`` > 0 stops the same chain another way: a
+    lit floor point's light path is carved only where at least that share of the rays
+    that reach its floor cell (a carving voxel's footprint) reach it clear of the hull.
     """
     import mitsuba as mi
 
@@ -274,8 +295,10 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
             free = dr.select(marched.visibility(nodes, 1.5 * grid.voxel_size) > 0.5, 1.0, 0.0)
             o, d, t_recv, dark, floor_points, lit_floor = rays[light_index]
             met = _camera_pass(occ, free, carved, o, d, dark, t_recv, bounds, res, step, near)
-            _light_paths(carved, floor_points, lights[light_index], bounds, res, step,
-                         lit_floor & ~met)
+            seen = lit_floor & ~met
+            if floor_consensus > 0:
+                seen = _agreed(seen, floor_points, t_recv, grid, floor_consensus)
+            _light_paths(carved, floor_points, lights[light_index], bounds, res, step, seen)
         occ = dr.select(carved > 0, 0.0, occ)
         dr.eval(occ)
         after = float(dr.sum(occ)[0])

@@ -59,6 +59,9 @@ class CarveConfig:
     """Voxels a lit pixel's ray must pass clear of the hull to count as seeing the floor
     (0: none). 1 keeps an object lit all over that grazing light paths eat from its side,
     and leaves the hull looser around every thin part (docs/validation.md)."""
+    floor_consensus: float = field(default=0.0, metadata=_range(0.0, 1.0))
+    """Share of the rays reaching a floor cell that must reach it clear of the hull before
+    a lit floor point there is taken as seen (0: none); another stop to the same chain."""
 
 
 @dataclass(frozen=True)

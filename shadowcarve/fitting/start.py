@@ -101,7 +101,8 @@ def checked_hull(dataset: Dataset, frames: FrameSet, bounds: Bounds, cfg: FitCon
     for name, factor in CARVINGS:
         hull = carve(frames, dataset.lights, dataset.receivers, bounds, factor * res,
                      cfg.carve.iterations, shadow_volume_start=False,
-                     sight_clearance=cfg.carve.sight_clearance)
+                     sight_clearance=cfg.carve.sight_clearance,
+                     floor_consensus=cfg.carve.floor_consensus)
         if factor > 1:
             hull = hull.reshape(res, factor, res, factor, res, factor).any(axis=(1, 3, 5))
         recall = check.shadow_recall(hull_grid(hull, bounds))
