@@ -84,7 +84,7 @@ def _camera_pass(occ, free, carved, origin, direction, dark, t_stop, bounds, res
                  near=None):
     """March camera rays through the hull; carve dark pixels' free leading voxels.
 
-    Returns whether each ray meets ``near`` (the hull itself by default) before ``t_stop``.
+    Returns whether each ray meets ``near`` (the hull itself when None) before ``t_stop``.
     """
     import mitsuba as mi
 
@@ -95,8 +95,6 @@ def _camera_pass(occ, free, carved, origin, direction, dark, t_stop, bounds, res
     lo, ext = point3(bounds.lo), vector3(np.asarray(bounds.hi) - np.asarray(bounds.lo))
     n = mi.UInt32(dr.ceil(dr.maximum(t_out - t_in, 0.0) / step))
 
-    near = occ if near is None else near
-
     def body(k, t, met, carving):
         idx = _voxel((dr.fma(direction, t, origin) - lo) / ext, res)
         occupied = dr.gather(mi.Float, occ, idx) > 0.5
@@ -104,7 +102,8 @@ def _camera_pass(occ, free, carved, origin, direction, dark, t_stop, bounds, res
         carve = carving & occupied & lit_ok
         dr.scatter(carved, 1.0, idx, carve)
         carving &= ~(occupied & ~lit_ok)
-        return k + 1, t + step, met | (dr.gather(mi.Float, near, idx) > 0.5), carving
+        reached = occupied if near is None else dr.gather(mi.Float, near, idx) > 0.5
+        return k + 1, t + step, met | reached, carving
 
     # A lane is done at its segment's end, or once it has met the hull and stopped
     # carving: nothing after that can change its outputs, so it leaves the loop.
@@ -257,7 +256,7 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
     ``sight_clearance`` > 0 takes a lit pixel to see the receiver only when its ray
     passes that many voxels clear of the hull: a light path that grazes the object
     carves a voxel of it, and a ray let through that hole carves the next light path
-    deeper, round after round. ``floor_consensus`` > 0 stops the same chain another way: a
+    deeper, round after round. ``floor_consensus`` > 0 slows the same chain another way: a
     lit floor point's light path is carved only where at least that share of the rays
     that reach its floor cell (a carving voxel's footprint) reach it clear of the hull.
     """
@@ -288,7 +287,7 @@ def carve(frames: FrameSet, lights: list[Light], receivers: list[Receiver], boun
         before = float(dr.sum(occ)[0])
         carved = dr.zeros(mi.Float, res**3)
         sigma = occ * (OPAQUE_PER_VOXEL / grid.voxel_size)
-        near = occ if sight_clearance == 0 else float_array(ndimage.maximum_filter(
+        near = None if sight_clearance == 0 else float_array(ndimage.maximum_filter(
             np.asarray(occ).reshape((res,) * 3), size=2 * sight_clearance + 1).ravel())
         for light_index, smap in maps.items():
             marched = smap.build(sigma, res)
