@@ -132,6 +132,16 @@ def test_working_width_follows_the_thinnest_parts():
     assert working_width(masks[:, :, :64], 64, 0.25) == 64  # never above the data's own
 
 
+def test_a_working_image_smaller_than_a_pixel_loses_every_part():
+    # A camera with an absurd focal length makes one node cover millions of mask pixels:
+    # the answer is "everything is thin", without building a square that size.
+    masks = np.zeros((2, 16, 16), bool)
+    masks[:, 4:12, 4:12] = True
+    assert thin_fraction(masks, 16 / 1e7) == 1.0
+    assert thin_fraction(masks, 0.0) == 1.0
+    assert thin_fraction(masks, 1.0) == 1.0  # a square of 32 px on a 16 px mask
+    assert thin_fraction(masks, 16) == 0.0
+
 def test_the_compact_schedule_runs_where_the_masks_are_compact():
     masks = np.zeros((2, 128, 128), bool)
     masks[:, 40:70, 40:70] = True

@@ -124,7 +124,11 @@ def thin_fraction(masks: np.ndarray, width: int) -> float:
     """Fraction of the shadow pixels of ``masks`` (bool (F, H, W)) that lie in parts
     narrower than two pixels of an image ``width`` wide: what such a working image erases
     or blurs into its neighbours (a morphological opening with a square of that size)."""
+    if not width > 0:
+        return 1.0
     f = masks.shape[2] / width
+    if not 2 * f < min(masks.shape[1:]):
+        return 1.0  # a square wider than the mask: the opening erases every part
     size = max(1, int(round(2 * f)))
     if size <= 1:
         return 0.0
