@@ -265,6 +265,19 @@ def test_cli_says_when_the_preset_is_for_several_lights(tiny, tmp_path, capsys):
     assert "area_step = 0.1" in (tmp_path / "b" / "config.toml").read_text()
 
 
+def test_a_box_carving_cannot_bound_starts_the_fit_from_empty_space(tmp_path):
+    # Eleven training cameras. A box over all the floor they see leaves carving no lit
+    # floor beside it to start from, so the hull is the whole box; started opaque in it
+    # the fit would keep a slab wherever the masks are silent.
+    one = '<emitter type="point"><point name="position" x="1.5" y="3" z="1"/></emitter>'
+    data = sphere_dataset(tmp_path / "ds", views=12, size=16, lights=one)
+    for half, start in ((0.6, "hull"), (1.5, "empty")):
+        box = [[-half, 0.0, -half], [half, 2 * half, half]]
+        cfg = merge(shrunk("quick"), {"bounds": box, "optim": {"start": "auto"}}, "test")
+        run_fit(data, tmp_path / start, cfg, renders=False)
+        assert json.loads((tmp_path / start / "metrics.json").read_text())["hull"]["start"] \
+            == start, half
+
 def _stage_losses(tiny, out, model_supersample: int, stage_supersample: int) -> list:
     stage = {"resolution": 8, "sigma_px": 1.0, "iterations": 3, "lr": 0.2}
     cfg = merge(shrunk("quick"), {

@@ -116,9 +116,10 @@ class OptimConfig:
     start: str = field(default="auto", metadata=_range(choices=("auto", "hull", "empty")))
     """``hull``: start opaque inside the carved hull and let the masks remove what they
     contradict; ``empty``: start from empty space and let the masks add what they need;
-    ``auto``: ``hull`` when carving bounded the object (at least
-    ``carve.MIN_CAMERAS_FOR_SHADOW_VOLUME`` training cameras, or a hull of at most
-    ``trainer.MAX_HULL_SHARE`` of the box) and its hull explains the observed shadows,
+    ``auto``: ``hull`` when carving bounded the object (``trainer.carving_bounded``: a hull
+    of at most ``trainer.MAX_ORBIT_HULL_SHARE`` of the box with at least
+    ``carve.MIN_CAMERAS_FOR_SHADOW_VOLUME`` training cameras, at most
+    ``trainer.MAX_HULL_SHARE`` with fewer) and its hull explains the observed shadows,
     else ``empty`` (a hull that is most of the box, started opaque, leaves a slab where
     the masks are silent)."""
 

@@ -35,7 +35,7 @@ from .mesh import extract
 from .methods import Candidate, candidate_methods, choice_record, kept, view_sources
 from .runs import CHECKPOINT, check_resume, run_stamp
 from .start import checked_hull, choose_bounds, hull_grid, marched_as_grid_keeps
-from .trainer import MAX_HULL_SHARE, Trainer
+from .trainer import Trainer, carving_bounded
 from .view_metrics import has_view_truth, mesh_z_depth, view_metrics
 
 
@@ -218,7 +218,8 @@ def fit_view_depth(state: FitState, on_stage=None, on_step=None,
     frames = load_frames(ds, ds.frames[0].intrinsics.w, cfg.data.holdout_every,
                          cfg.data.views)
     lights = light_positions(ds.lights, state.bounds)
-    bounded = state.hull_check["trusted"] and float(state.hull.mean()) <= MAX_HULL_SHARE
+    cameras = len(np.unique(frames.frame_camera[frames.train]))
+    bounded = state.hull_check["trusted"] and carving_bounded(state.hull, cameras)
     start = cfg.optim.start if cfg.optim.start != "auto" else "hull" if bounded else "empty"
     if start_depth is None:  # else the density fit's start stands
         state.hull_check["start"] = start

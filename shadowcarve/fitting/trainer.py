@@ -38,6 +38,23 @@ EMPTY_RAW = -30.0
 #: With few cameras the fit starts from the hull only when carving proved at least this
 #: much of the box empty (a hull that is most of the box bounds nothing).
 MAX_HULL_SHARE = 0.75
+#: With an orbit of cameras a hull in a tight box can be most of it (one light's shadow
+#: volume), but one of nearly all of it means carving found no lit floor beside the box to
+#: start from (a box over all the floor the cameras see) and bounded nothing.
+MAX_ORBIT_HULL_SHARE = 0.9
+
+
+def carving_bounded(hull: np.ndarray | None, cameras: int) -> bool:
+    """Whether a carved hull (bool [z, y, x]) bounds the object well enough to start the
+    fit opaque in it: at most ``MAX_HULL_SHARE`` of the box with fewer than
+    ``carve.MIN_CAMERAS_FOR_SHADOW_VOLUME`` training cameras, at most
+    ``MAX_ORBIT_HULL_SHARE`` with more."""
+    from .carve import MIN_CAMERAS_FOR_SHADOW_VOLUME
+
+    if hull is None:
+        return False
+    limit = MAX_ORBIT_HULL_SHARE if cameras >= MIN_CAMERAS_FOR_SHADOW_VOLUME else MAX_HULL_SHARE
+    return float(hull.mean()) <= limit
 #: ``optim.mask_loss = "cross_entropy"`` squeezes the predicted shadow into [eps, 1 - eps].
 CROSS_ENTROPY_EPS = 1e-3
 
@@ -141,14 +158,11 @@ class Trainer:
 
     def starts_from_hull(self) -> bool:
         """Whether the fit starts opaque inside the hull (``optim.start``)."""
-        from .carve import MIN_CAMERAS_FOR_SHADOW_VOLUME
-
         start = self.cfg.optim.start
         if start == "auto":
             cameras = len(np.unique(self.frames.frame_camera[self.frames.train]))
-            bounded = cameras >= MIN_CAMERAS_FOR_SHADOW_VOLUME or (
-                self.hull is not None and float(self.hull.mean()) <= MAX_HULL_SHARE)
-            start = "hull" if bounded and self.hull_trusted else "empty"
+            start = "hull" if carving_bounded(self.hull, cameras) and self.hull_trusted \
+                else "empty"
         return start == "hull"
 
     def initial_grid(self, stage: Stage) -> DensityGrid:
