@@ -177,7 +177,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     hull = metrics.get("hull", {})
     if metrics["method"] == "fit" and hull.get("start") == "empty":
         why = "it misses observed shadows" if not hull.get("trusted", True) else \
-            "with these cameras carving bounds too little of the box"
+            f"carving proved only {100 * (1 - hull.get('box_share', 1.0)):.0f} % of the box empty"
         print(f"note: the fit started from empty space, not from the carved hull ({why}; "
               "optim.start, docs/fit.md step 5)", file=sys.stderr)
     if metrics["bounds_from"] == "carve":

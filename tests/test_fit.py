@@ -275,8 +275,10 @@ def test_a_box_carving_cannot_bound_starts_the_fit_from_empty_space(tmp_path):
         box = [[-half, 0.0, -half], [half, 2 * half, half]]
         cfg = merge(shrunk("quick"), {"bounds": box, "optim": {"start": "auto"}}, "test")
         run_fit(data, tmp_path / start, cfg, renders=False)
-        assert json.loads((tmp_path / start / "metrics.json").read_text())["hull"]["start"] \
-            == start, half
+        hull = json.loads((tmp_path / start / "metrics.json").read_text())["hull"]
+        assert hull["start"] == start and (hull["box_share"] > 0.9) == (start == "empty"), half
+        report = (tmp_path / start / "report.md").read_text()
+        assert ("Start: from empty space" in report) == (start == "empty")
 
 def _stage_losses(tiny, out, model_supersample: int, stage_supersample: int) -> list:
     stage = {"resolution": 8, "sigma_px": 1.0, "iterations": 3, "lr": 0.2}

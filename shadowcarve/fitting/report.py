@@ -114,6 +114,11 @@ def evidence_lines(metrics: dict) -> list[str]:
                      f"{100 * hull['shadow_recall']:.0f} % of them"
                      + ("." if hull.get("trusted", True) else ", too few: the fit acted in "
                         "the whole box."))
+    if metrics.get("method") == "fit" and hull.get("start") == "empty" \
+            and hull.get("trusted", True) and "box_share" in hull:
+        lines.append("Start: from empty space, not from the carved hull: carving proved only "
+                     f"{100 * (1 - hull['box_share']):.0f} % of the box empty, so the masks "
+                     "add what they need (docs/fit.md step 5).")
     prune = metrics.get("prune")
     if prune and prune.get("parts", 0) > 1:
         lines.append(f"Pruned: {prune['removed']} of {prune['parts']} parts of the fitted solid "

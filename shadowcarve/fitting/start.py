@@ -106,6 +106,7 @@ def checked_hull(dataset: Dataset, frames: FrameSet, bounds: Bounds, cfg: FitCon
         if factor > 1:
             hull = hull.reshape(res, factor, res, factor, res, factor).any(axis=(1, 3, 5))
         recall = check.shadow_recall(hull_grid(hull, bounds))
+        record = {"shadow_recall": recall, "carving": name, "box_share": float(hull.mean())}
         if recall >= HULL_MIN_RECALL:
-            return hull, {"shadow_recall": recall, "trusted": True, "carving": name}
-    return hull, {"shadow_recall": recall, "trusted": False, "carving": name}
+            return hull, {**record, "trusted": True}
+    return hull, {**record, "trusted": False}
