@@ -142,6 +142,7 @@ def test_a_working_image_smaller_than_a_pixel_loses_every_part():
     assert thin_fraction(masks, 1.0) == 1.0  # a square of 32 px on a 16 px mask
     assert thin_fraction(masks, 16) == 0.0
 
+
 def test_the_compact_schedule_runs_where_the_masks_are_compact():
     masks = np.zeros((2, 128, 128), bool)
     masks[:, 40:70, 40:70] = True

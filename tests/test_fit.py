@@ -280,6 +280,7 @@ def test_a_box_carving_cannot_bound_starts_the_fit_from_empty_space(tmp_path):
         report = (tmp_path / start / "report.md").read_text()
         assert ("Start: from empty space" in report) == (start == "empty")
 
+
 def _stage_losses(tiny, out, model_supersample: int, stage_supersample: int) -> list:
     stage = {"resolution": 8, "sigma_px": 1.0, "iterations": 3, "lr": 0.2}
     cfg = merge(shrunk("quick"), {

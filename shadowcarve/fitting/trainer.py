@@ -42,6 +42,8 @@ MAX_HULL_SHARE = 0.75
 #: volume), but one of nearly all of it means carving found no lit floor beside the box to
 #: start from (a box over all the floor the cameras see) and bounded nothing.
 MAX_ORBIT_HULL_SHARE = 0.9
+#: ``optim.mask_loss = "cross_entropy"`` squeezes the predicted shadow into [eps, 1 - eps].
+CROSS_ENTROPY_EPS = 1e-3
 
 
 def carving_bounded(hull: np.ndarray | None, cameras: int) -> bool:
@@ -55,8 +57,6 @@ def carving_bounded(hull: np.ndarray | None, cameras: int) -> bool:
         return False
     limit = MAX_ORBIT_HULL_SHARE if cameras >= MIN_CAMERAS_FOR_SHADOW_VOLUME else MAX_HULL_SHARE
     return float(hull.mean()) <= limit
-#: ``optim.mask_loss = "cross_entropy"`` squeezes the predicted shadow into [eps, 1 - eps].
-CROSS_ENTROPY_EPS = 1e-3
 
 
 def mask_error(shadow, target, kind: str):
