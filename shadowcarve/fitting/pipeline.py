@@ -218,8 +218,7 @@ def fit_view_depth(state: FitState, on_stage=None, on_step=None,
     frames = load_frames(ds, ds.frames[0].intrinsics.w, cfg.data.holdout_every,
                          cfg.data.views)
     lights = light_positions(ds.lights, state.bounds)
-    cameras = len(np.unique(frames.frame_camera[frames.train]))
-    bounded = state.hull_check["trusted"] and carving_bounded(state.hull, cameras)
+    bounded = state.hull_check["trusted"] and carving_bounded(state.hull, frames)
     start = cfg.optim.start if cfg.optim.start != "auto" else "hull" if bounded else "empty"
     if start_depth is None:  # else the density fit's start stands
         state.hull_check["start"] = start

@@ -46,15 +46,16 @@ MAX_ORBIT_HULL_SHARE = 0.9
 CROSS_ENTROPY_EPS = 1e-3
 
 
-def carving_bounded(hull: np.ndarray | None, cameras: int) -> bool:
+def carving_bounded(hull: np.ndarray | None, frames: FrameSet) -> bool:
     """Whether a carved hull (bool [z, y, x]) bounds the object well enough to start the
     fit opaque in it: at most ``MAX_HULL_SHARE`` of the box with fewer than
-    ``carve.MIN_CAMERAS_FOR_SHADOW_VOLUME`` training cameras, at most
+    ``carve.MIN_CAMERAS_FOR_SHADOW_VOLUME`` training cameras in ``frames``, at most
     ``MAX_ORBIT_HULL_SHARE`` with more."""
     from .carve import MIN_CAMERAS_FOR_SHADOW_VOLUME
 
     if hull is None:
         return False
+    cameras = len(np.unique(frames.frame_camera[frames.train]))
     limit = MAX_ORBIT_HULL_SHARE if cameras >= MIN_CAMERAS_FOR_SHADOW_VOLUME else MAX_HULL_SHARE
     return float(hull.mean()) <= limit
 
@@ -160,8 +161,7 @@ class Trainer:
         """Whether the fit starts opaque inside the hull (``optim.start``)."""
         start = self.cfg.optim.start
         if start == "auto":
-            cameras = len(np.unique(self.frames.frame_camera[self.frames.train]))
-            start = "hull" if carving_bounded(self.hull, cameras) and self.hull_trusted \
+            start = "hull" if carving_bounded(self.hull, self.frames) and self.hull_trusted \
                 else "empty"
         return start == "hull"
 
