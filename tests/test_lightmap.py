@@ -7,7 +7,8 @@ import pytest
 from shadowcarve.elements import Bounds, Light
 from shadowcarve.model import reference
 from shadowcarve.model.grid import DensityGrid
-from shadowcarve.model.lightmap import DeepShadowMap, light_views
+from shadowcarve.model.light_views import light_views
+from shadowcarve.model.lightmap import DeepShadowMap
 
 from .gradcheck import check_gradient
 
