@@ -3,6 +3,8 @@ undetermined share."""
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 
 from shadowcarve.elements import Bounds, Receiver
@@ -20,6 +22,20 @@ from shadowcarve.fitting.presets import PRESETS, resolve
 from shadowcarve.model.grid import DensityGrid
 
 BOX = Bounds((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+
+
+class _Error:
+    """A training error given as a function of the grid, with nothing to march."""
+
+    def __init__(self, of_grid):
+        self.of_grid = of_grid
+
+    def __call__(self, grid):
+        return self.of_grid(grid)
+
+    @contextmanager
+    def covering(self, grid):
+        yield
 
 
 def _grid_with(blobs, res=24, sigma_in=200.0):
@@ -50,7 +66,7 @@ def test_a_part_that_changes_no_mask_is_removed_and_a_needed_one_kept():
         s = g.sigma_numpy()
         return 0.0 if s[5, 5, 5] > level else 1000.0
 
-    pruned, report = prune_unsupported(grid, level, error, min_pixels=1.0)
+    pruned, report = prune_unsupported(grid, level, _Error(error), min_pixels=1.0)
     assert (report.parts, report.removed) == (2, 1)
     s = pruned.sigma_numpy()
     assert s[5, 5, 5] > level and s[17, 17, 17] < 1e-3
@@ -68,7 +84,7 @@ def test_two_floaters_that_hide_each_other_both_go():
         a, b = s[15, 3, 3] > level, s[15, 19, 19] > level
         return (0.0 if s[5, 5, 5] > level else 1000.0) + (5.0 if a != b else 0.0)
 
-    _, report = prune_unsupported(grid, level, error, min_pixels=10.0)
+    _, report = prune_unsupported(grid, level, _Error(error), min_pixels=10.0)
     assert report.removed == 2
 
 
@@ -94,7 +110,7 @@ def test_many_silent_parts_cost_few_tests_and_the_needed_speck_stays():
     """A refused group is halved: the 20 smallest parts (the speck among them) cost far
     fewer than 20 tests, and the result is the one-by-one result."""
     grid, error, calls = _floaters_and_a_needed_speck(rise=2.0)
-    pruned, report = prune_unsupported(grid, 10.0, error, min_pixels=1.0)
+    pruned, report = prune_unsupported(grid, 10.0, _Error(error), min_pixels=1.0)
     s = pruned.sigma_numpy()
     assert report.parts == 32 and report.removed == 30
     assert s[5, 5, 5] > 10.0 and s[30, 30, 2] > 10.0 and s[3, 3, 27] < 1e-3
@@ -104,7 +120,7 @@ def test_many_silent_parts_cost_few_tests_and_the_needed_speck_stays():
 
 def test_a_group_refused_by_much_is_tested_part_by_part():
     grid, error, calls = _floaters_and_a_needed_speck(rise=100.0)
-    pruned, report = prune_unsupported(grid, 10.0, error, min_pixels=1.0)
+    pruned, report = prune_unsupported(grid, 10.0, _Error(error), min_pixels=1.0)
     assert report.removed == 30 and pruned.sigma_numpy()[30, 30, 2] > 10.0
     assert len(calls) == 1 + 1 + 20 + 12
 
@@ -224,6 +240,36 @@ def test_shadow_recall_tells_a_hull_that_misses_the_object(tiny):
     assert error.shadow_recall(hull_grid(full, ds.bounds)) > 0.9
 
 
+def test_the_edits_march_every_tested_grid_with_the_covering_grids_occupancy(tiny):
+    """Within ``covering(full)`` a grid holding less than ``full`` is marched with
+    ``full``'s occupancy (the same object, so the same array sizes every test) and its
+    error is the one its own occupancy gives."""
+    from shadowcarve.data.dataset import load_dataset
+    from shadowcarve.fitting.config import shadow_config
+    from shadowcarve.fitting.evidence import TrainingError
+    from shadowcarve.fitting.frames import load_frames
+    from shadowcarve.fitting.start import hull_grid
+    from shadowcarve.model.shadow import ShadowModel
+
+    ds = load_dataset(tiny)
+    frames = load_frames(ds, 16, 10)
+    model = ShadowModel(ds.lights, ds.receivers, ds.bounds, shadow_config(PRESETS["quick"]))
+    error = TrainingError(model, frames, 1, sparse="always")
+    ball = np.zeros((16,) * 3, bool)
+    ball[5:11, 2:8, 5:11] = True
+    more = ball.copy()
+    more[1:4, 9:13, 1:4] = True  # and a floater
+    sub, full = hull_grid(ball, ds.bounds), hull_grid(more, ds.bounds)
+    own_occupancy, own = error.view(sub)[1], error(sub)
+    with error.covering(full):
+        occupancy = error.view(sub)[1]
+        assert occupancy is error.view(full)[1]
+        covered = error(sub)
+    assert occupancy.share > own_occupancy.share  # a different march ...
+    np.testing.assert_allclose(covered, own, rtol=1e-4)  # ... the same error
+    assert error.view(sub)[1] is not occupancy  # each grid its own again
+
+
 FLOOR = Receiver("floor", (0.5, 0.0, 0.5), (0.5, 0.0, 0.0), (0.0, 0.0, -0.5))
 
 
@@ -267,15 +313,15 @@ def test_a_layer_no_mask_needs_is_removed_and_its_leg_kept():
     def error(g):  # the "masks" see the leg; the skirt changes nothing
         return 0.0 if g.sigma_numpy()[11, 15, 11] > level else 1000.0
 
-    pruned, report = prune_unsupported(grid, level, error, 1.0, (FLOOR,), 6.0)
+    pruned, report = prune_unsupported(grid, level, _Error(error), 1.0, (FLOOR,), 6.0)
     assert report.parts == 1 and report.layers["removed"] == 1
     s = pruned.sigma_numpy()
     assert s[11, 15, 11] > level and s[11, 0, 11] > level  # the leg and its foot
     assert s[6, 0, 6] < 1e-3 and s[16, 1, 16] < 1e-3       # the skirt is gone
-    _, kept = prune_unsupported(grid, level, lambda g: 1000.0 * (g.sigma_numpy()[6, 0, 6]
-                                                                 < level), 1.0, (FLOOR,), 6.0)
+    _, kept = prune_unsupported(grid, level, _Error(lambda g: 1000.0 * (
+        g.sigma_numpy()[6, 0, 6] < level)), 1.0, (FLOOR,), 6.0)
     assert kept.layers["removed"] == 0  # a skirt the masks need stays
-    _, off = prune_unsupported(grid, level, error, 1.0, (FLOOR,), 0.0)
+    _, off = prune_unsupported(grid, level, _Error(error), 1.0, (FLOOR,), 0.0)
     assert off.layers is None and off.removed == 0
 
 

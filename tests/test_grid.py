@@ -44,6 +44,17 @@ def test_raw_for_inverts_the_activation():
     np.testing.assert_allclose(back, sigma, rtol=1e-6)
 
 
+def test_some_nodes_points_are_those_of_every_node_at_their_indices():
+    """The positions of a few nodes, from their flat indices, are the full table's rows;
+    node 0 is the corner cell's centre and the last index grows x fastest."""
+    grid = DensityGrid(Bounds((-0.7, 0.1, -0.2), (0.5, 0.9, 0.4)), 5)
+    every = grid.node_points()
+    index = np.array([0, 1, 5, 25, 124, 63])
+    np.testing.assert_array_equal(grid.node_points(index), every.reshape(-1, 3)[index])
+    np.testing.assert_allclose(every[0, 0, 0], np.array([-0.7, 0.1, -0.2]) + 0.5 * grid.extent / 5)
+    assert every[0, 0, 1, 0] > every[0, 0, 0, 0] and every[1, 0, 0, 2] > every[0, 0, 0, 2]
+
+
 def test_upsampling_is_linear_and_keeps_the_field():
     """Linear resampling never overshoots and keeps a linear field exact."""
     c = (np.arange(8) + 0.5) / 8

@@ -75,9 +75,8 @@ def outline_hull(grid: DensityGrid, error: TrainingError, frames: FrameSet,
     intr = frames.intrinsics
     cameras = np.unique(frames.frame_camera[frames.train])
     origins, directions = frames.rays()
-    points = grid.node_points().reshape(-1, 3)
-    tested = np.arange(len(points)) if among is None else np.flatnonzero(among.ravel())
-    nodes = points[tested]
+    tested = np.arange(grid.res**3) if among is None else np.flatnonzero(among.ravel())
+    nodes = grid.node_points(tested)  # only these: every node's position is 0.4 GB at 256³
     inside = np.ones(len(nodes), bool)
     with dr.suspend_grad():
         sigma = view.sigma()
@@ -94,7 +93,7 @@ def outline_hull(grid: DensityGrid, error: TrainingError, frames: FrameSet,
                 seen = np.isfinite(uv).all(axis=1) & (px[:, 0] >= 0) & (px[:, 0] < intr.w) \
                     & (px[:, 1] >= 0) & (px[:, 1] < intr.h)
                 inside[seen] &= outline[px[seen, 1], px[seen, 0]]
-    out = np.zeros(len(points), bool)
+    out = np.zeros(grid.res**3, bool)
     out[tested] = inside
     return out.reshape((grid.res,) * 3)
 

@@ -23,6 +23,7 @@ tested by the same rule.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import drjit as dr
@@ -102,6 +103,7 @@ class TrainingError:
     def __init__(self, model: ShadowModel, frames: FrameSet, supersample: int,
                  sparse: str = "never"):
         self.model, self.supersample, self.sparse = model, supersample, sparse
+        self._cover = None
         origins, directions = frames.rays()
         self.batches, self.frames = [], 0
         lights = np.unique(frames.frame_light[frames.train])
@@ -135,11 +137,28 @@ class TrainingError:
                 hit += float(dr.count(dark & explained)[0])
         return hit / total if total else 1.0
 
+    @contextmanager
+    def covering(self, grid: DensityGrid):
+        """Within the block, march every grid with ``grid``'s occupancy instead of its own.
+        The grids a series of edits tests hold density only where ``grid`` does (``grid``
+        holds at least what each of them holds at every node), so one occupancy serves them
+        all, and every test allocates the same sizes: Dr.Jit reuses the freed blocks rather
+        than keeping a set of them per tested grid's sizes."""
+        self._cover = (self._occupancy(grid),)
+        try:
+            yield
+        finally:
+            self._cover = None
+
+    def _occupancy(self, grid: DensityGrid):
+        return sparse_occupancy(grid, self.sparse, self.supersample, solid=False)[0]
+
     def view(self, grid: DensityGrid):
         """The marched grid and, where ``sparse`` marches it so, its occupancy (without the
         opaque solid cell: each tested grid is predicted once, and its optical distance
-        would cost more than the cell saves)."""
-        occupancy = sparse_occupancy(grid, self.sparse, self.supersample, solid=False)[0]
+        would cost more than the cell saves); the covering grid's occupancy when one is set
+        (:meth:`covering`)."""
+        occupancy = self._cover[0] if self._cover is not None else self._occupancy(grid)
         return grid.marched(self.supersample), occupancy
 
     def __call__(self, grid: DensityGrid) -> float:
@@ -248,24 +267,27 @@ def silent_edits(grid: DensityGrid, raw: np.ndarray, labels: np.ndarray, n: int,
     queue = [[p] for p in order] if len(order) <= MAX_TESTS else \
         [order[:-MAX_TESTS]] + [[p] for p in order[-MAX_TESTS:]]
     changes, edited, edited_volume = [], 0, 0.0
-    while queue:
-        members = queue.pop(0)
-        trial = raw.copy()
-        chosen = np.zeros(n + 1, bool)
-        chosen[members] = True
-        edit(trial, chosen[labels])  # a table lookup: np.isin sorts a copy of the grid
-        after = error(with_raw(grid, trial))
-        changes.append(after - base)
-        if after - base < min_pixels:
-            raw, base = trial, after
-            edited += len(members)
-            edited_volume += float(sizes[np.asarray(members) - 1].sum())
-        elif len(members) > 1 and after - base >= 0.5 * min_pixels * len(members):
-            # So large a rise may well come from many of them: one test each.
-            queue = [[p] for p in members] + queue
-        elif len(members) > 1:
-            half = len(members) // 2
-            queue = [members[:half], members[half:]] + queue
+    every = raw.copy()
+    edit(every, labels > 0)
+    with error.covering(with_raw(grid, np.maximum(raw, every))):  # no test holds more
+        while queue:
+            members = queue.pop(0)
+            trial = raw.copy()
+            chosen = np.zeros(n + 1, bool)
+            chosen[members] = True
+            edit(trial, chosen[labels])  # a table lookup: np.isin sorts a copy of the grid
+            after = error(with_raw(grid, trial))
+            changes.append(after - base)
+            if after - base < min_pixels:
+                raw, base = trial, after
+                edited += len(members)
+                edited_volume += float(sizes[np.asarray(members) - 1].sum())
+            elif len(members) > 1 and after - base >= 0.5 * min_pixels * len(members):
+                # So large a rise may well come from many of them: one test each.
+                queue = [[p] for p in members] + queue
+            elif len(members) > 1:
+                half = len(members) // 2
+                queue = [members[:half], members[half:]] + queue
     return raw, base, (edited, edited_volume, changes)
 
 

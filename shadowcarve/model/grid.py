@@ -140,9 +140,15 @@ class DensityGrid:
         with dr.suspend_grad():
             return np.asarray(self.sigma(), np.float32).reshape((self.res,) * 3)
 
-    def node_points(self) -> np.ndarray:
-        """World positions (x, y, z) of the nodes, NumPy, shape (res, res, res, 3), [z, y, x]."""
-        ijk = np.stack(np.meshgrid(*(np.arange(self.res),) * 3, indexing="ij"), -1)[..., ::-1]
+    def node_points(self, index: np.ndarray | None = None) -> np.ndarray:
+        """World positions (x, y, z) of the nodes, NumPy, shape (res, res, res, 3), [z, y, x];
+        of the nodes ``index`` (flat indices into that order, shape (N,)) only, shape (N, 3)."""
+        if index is None:
+            ijk = np.stack(np.meshgrid(*(np.arange(self.res),) * 3, indexing="ij"), -1)[..., ::-1]
+        else:
+            index = np.asarray(index)
+            ijk = np.stack([index % self.res, (index // self.res) % self.res,
+                            index // (self.res * self.res)], axis=-1)
         return np.asarray(self.bounds.lo) + (ijk + 0.5) * (self.extent / self.res)
 
     def node_positions(self, index=None):
