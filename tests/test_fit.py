@@ -137,6 +137,22 @@ def test_resume_gives_the_same_result(tiny, tmp_path, area_step, cut, bias_max):
         (tmp_path / "whole" / "config.toml").read_text()
 
 
+def test_the_sparse_path_fits_what_the_dense_path_fits(tiny, tmp_path):
+    """A whole fit marched only where the occupancy says density can be (every step, the
+    edits, the evaluation) ends where the fit over every cell does, to the same tolerance
+    as two same-seed runs."""
+    runs = {}
+    for mode in ("always", "never"):
+        cfg = merge(shrunk("quick"), {"model": {"sparse": mode}}, "test")
+        runs[mode] = run_fit(tiny, tmp_path / mode, cfg, renders=False)
+    a = np.load(tmp_path / "always" / "density.npz")["raw"]
+    b = np.load(tmp_path / "never" / "density.npz")["raw"]
+    diff = np.abs(a - b)
+    assert np.mean(diff > 1e-2) < 1e-3 and diff.max() < 0.05
+    assert runs["always"]["fit"]["mask_iou"] == pytest.approx(runs["never"]["fit"]["mask_iou"],
+                                                              abs=1e-3)
+
+
 def test_resume_is_refused_with_another_configuration(tiny, tmp_path, capsys):
     cfg = shrunk("quick")
     run_fit(tiny, tmp_path / "run", cfg, renders=False)
