@@ -275,3 +275,32 @@ def test_dense_parts_times_each_part():
     assert done.returncode == 0, done.stderr
     row = done.stdout.strip().splitlines()[-1].split("|")
     assert row[1].strip() == "8³" and all(float(x) >= 0 for x in row[2:4])
+
+
+def _run_with_extra_box(folder, data, lo, hi):
+    """A run folder whose mesh is the dataset's truth and a box from ``lo`` to ``hi``."""
+    import trimesh
+
+    meta = json.loads((data / "transforms.json").read_text())
+    truth = trimesh.load(data / meta["gt_mesh_path"], force="mesh")
+    box = trimesh.creation.box(bounds=[lo, hi])
+    folder.mkdir()
+    trimesh.util.concatenate([truth, box]).export(folder / "mesh.ply")
+    (folder / "metrics.json").write_text(json.dumps({"dataset": str(data)}))
+    return folder
+
+
+def test_excess_shadows_tells_material_in_the_shadow_from_material_whose_shadow_is_seen(
+        tiny, tmp_path):
+    """Beside the ball, on floor the light reaches, a block casts a shadow the cameras see;
+    a slab under the ball lies in its shadow (the light is at (1.5, 3, 1))."""
+    excess = load("excess_shadows")
+    beside = excess.classify(_run_with_extra_box(tmp_path / "beside", tiny,
+                                                 (0.15, 0.3, -0.46), (0.46, 0.45, -0.3)))
+    under = excess.classify(_run_with_extra_box(tmp_path / "under", tiny,
+                                                (-0.4, 0.03, -0.3), (-0.2, 0.08, -0.1)))
+    for row in (beside, under):
+        assert sum(row[c] for c in excess.CLASSES) == pytest.approx(1.0)
+        assert 0 < row["excess"] < 0.2
+    assert beside["seen"] > 0.8 and beside["in shadow"] < 0.2
+    assert under["in shadow"] > 0.9

@@ -1,0 +1,132 @@
+#!/usr/bin/env python3
+"""Whether any mask could ask a fit's excess material to go, through the shadow it casts.
+
+    python scripts/excess_shadows.py runs/validation-default/*_l1
+
+For every run folder with a ground truth, the points of the scoring lattice (96³ over the
+truth's box + 10 %) that the fit's mesh holds and the truth does not are its excess. Each
+excess point is put in the first class that fits it:
+
+- **in shadow**: the truth shadows it from every light, so its own surface would be dark
+  like the shadow around it (its outline may still show, which is not tested here);
+- **seen**: for some light it is lit, and the floor point its shadow falls on is lit in
+  the truth and seen by a camera whose ray to it misses both the truth and the fit: that
+  camera's mask shows lit floor where the fit casts shadow, so the masks ask it to go;
+- **in the truth's shadow**: its shadow falls where the truth's own shadow is, for every
+  light that lights it;
+- **hidden**: its shadow falls on floor that no camera sees past the truth and the fit
+  (behind or under the fit's own material, or outside every view).
+
+Prints a markdown table, one row per run and a mean row (each class as a share of the
+excess; the excess as a share of the truth's volume). Rays are Mitsuba's, against the
+meshes; the floor is the dataset's first receiver, as an infinite plane.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+CLASSES = ("in shadow", "seen", "in the truth's shadow", "hidden")
+
+
+def blocked(scene, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Whether the segment from each ``a`` to ``b`` ((N, 3) each) meets ``scene``, its
+    ends trimmed by 1e-3 so that neither end point's own surface counts."""
+    import mitsuba as mi
+
+    if len(a) == 0:
+        return np.zeros(0, bool)
+    d = b - a
+    length = np.linalg.norm(d, axis=1)
+    d = d / length[:, None]
+    start = (a + 1e-3 * d).T.astype(np.float32)
+    ray = mi.Ray3f(mi.Point3f(*start), mi.Vector3f(*d.T.astype(np.float32)))
+    ray.maxt = mi.Float((length - 2e-3).astype(np.float32))
+    return np.array(scene.ray_test(ray), bool)
+
+
+def classify(run: Path) -> dict:
+    """The share of ``run``'s excess in each of :data:`CLASSES`, and the excess's volume
+    as a share of the truth's."""
+    import mitsuba as mi
+    import trimesh
+
+    from shadowcarve.cameras import project
+    from shadowcarve.data.dataset import load_dataset
+    from shadowcarve.fitting.metrics import GroundTruth, inside_lattice
+
+    ds = load_dataset(Path(json.loads((run / "metrics.json").read_text())["dataset"]))
+    truth_path = str(ds.root / ds.gt_mesh_path)
+    truth = mi.load_dict({"type": "scene", "t": {"type": "ply", "filename": truth_path}})
+    both = mi.load_dict({"type": "scene", "t": {"type": "ply", "filename": truth_path},
+                         "f": {"type": "ply", "filename": str(run / "mesh.ply")}})
+    gt = GroundTruth(trimesh.load(truth_path, force="mesh"))
+    lattice = np.stack(np.meshgrid(*gt.axes, indexing="ij"), -1).reshape(-1, 3)
+    fit = inside_lattice(trimesh.load(run / "mesh.ply", force="mesh"), gt.axes).reshape(-1)
+    inside = gt.inside.reshape(-1)
+    points = lattice[fit & ~inside]
+    floor = ds.receivers[0]
+    centre, normal = np.asarray(floor.center, float), np.asarray(floor.normal, float)
+    cameras = {f.camera_index: np.asarray(f.c2w, float) for f in ds.frames}
+    intr = ds.frames[0].intrinsics
+    lit_any = np.zeros(len(points), bool)
+    seen = np.zeros(len(points), bool)
+    shadowed_floor = np.ones(len(points), bool)  # in the truth's shadow for every lighting light
+    for light in ds.lights:
+        pos = np.asarray(light.position, float)
+        lit = ~blocked(truth, points, np.broadcast_to(pos, points.shape))
+        lit_any |= lit
+        d = points - pos
+        along = d @ normal
+        s = np.where(along != 0, (centre - pos) @ normal / np.where(along != 0, along, 1), -1)
+        falls = lit & (s > 1)  # the shadow reaches the floor beyond the point
+        spot = pos + s[:, None] * d
+        dark = np.zeros(len(points), bool)
+        idx = np.flatnonzero(falls)
+        dark[idx] = blocked(truth, spot[idx], np.broadcast_to(pos, (len(idx), 3)))
+        shadowed_floor &= ~lit | dark
+        for c2w in cameras.values():
+            uv = project(intr, c2w, spot)
+            inside_image = np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < intr.w) \
+                & (uv[:, 1] >= 0) & (uv[:, 1] < intr.h)
+            idx = np.flatnonzero(falls & ~dark & ~seen & inside_image)
+            if len(idx):
+                eye = np.broadcast_to(c2w[:3, 3], (len(idx), 3))
+                seen[idx[~blocked(both, eye, spot[idx])]] = True
+    n = max(len(points), 1)
+    shares = {"in shadow": float(np.sum(~lit_any) / n), "seen": float(np.sum(lit_any & seen) / n),
+              "in the truth's shadow": float(np.sum(lit_any & ~seen & shadowed_floor) / n)}
+    shares["hidden"] = 1.0 - sum(shares.values()) if len(points) else 0.0
+    return {"excess": len(points) / max(int(inside.sum()), 1), **shares}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", type=Path)
+    args = parser.parse_args()
+    sys.path.insert(0, str(ROOT))
+    from shadowcarve.backend import init
+
+    init()
+    rows = []
+    print("| run | excess / truth | " + " | ".join(CLASSES) + " |")
+    print("|---|---|" + "---|" * len(CLASSES))
+    for run in args.runs:
+        row = classify(run)
+        rows.append(row)
+        print(f"| {run.name} | {row['excess']:.2f} | "
+              + " | ".join(f"{row[c]:.2f}" for c in CLASSES) + " |", flush=True)
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
+    print(f"| mean | {mean['excess']:.2f} | " + " | ".join(f"{mean[c]:.2f}" for c in CLASSES)
+          + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
