@@ -7,8 +7,12 @@ For every run folder with a ground truth, the points of the scoring lattice (96Â
 truth's box + 10 %) that the fit's mesh holds and the truth does not are its excess. Each
 excess point is put in the first class that fits it:
 
-- **in shadow**: the truth shadows it from every light, so its own surface would be dark
-  like the shadow around it (its outline may still show, which is not tested here);
+- **outlined**: the truth shadows it from every light, and a camera sees the fit's surface
+  in front of it dark (in the truth's shadow from every light) where that camera's ray, in
+  the truth, reaches lit floor: the mask shows lit floor where the fit shows a dark
+  surface, so the masks ask it to go;
+- **in shadow**: the truth shadows it from every light and no camera outlines it so: it is
+  dark like the shadow around it;
 - **seen**: for some light it is lit, and the floor point its shadow falls on is lit in
   the truth and seen by a camera whose ray to it misses both the truth and the fit: that
   camera's mask shows lit floor where the fit casts shadow, so the masks ask it to go;
@@ -32,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-CLASSES = ("in shadow", "seen", "in the truth's shadow", "hidden")
+CLASSES = ("outlined", "in shadow", "seen", "in the truth's shadow", "hidden")
 
 
 def blocked(scene, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -49,6 +53,50 @@ def blocked(scene, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ray = mi.Ray3f(mi.Point3f(*start), mi.Vector3f(*d.T.astype(np.float32)))
     ray.maxt = mi.Float((length - 2e-3).astype(np.float32))
     return np.array(scene.ray_test(ray), bool)
+
+
+def first_hit(scene, eye: np.ndarray, points: np.ndarray):
+    """Where the rays from ``eye`` (3,) toward ``points`` (N, 3) first meet ``scene``: the
+    points (N, 3), whether they met it (N,), and the unit directions (N, 3)."""
+    import mitsuba as mi
+
+    d = points - eye
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    o = np.broadcast_to(eye, d.shape)
+    ray = mi.Ray3f(mi.Point3f(*o.T.astype(np.float32)), mi.Vector3f(*d.T.astype(np.float32)))
+    t = np.array(scene.ray_intersect(ray).t)
+    return eye + np.where(np.isfinite(t), t, 0.0)[:, None] * d, np.isfinite(t), d
+
+
+def outlined(points, truth, fit, lights, cameras, intr, centre, normal) -> np.ndarray:
+    """Which ``points`` (in the truth's shadow from every light) some camera sees behind a
+    dark surface of the fit where, in the truth, its ray reaches lit floor (class
+    "outlined" of the module's docstring)."""
+    from shadowcarve.cameras import project
+
+    def dark(x):
+        out = np.ones(len(x), bool)
+        for pos in lights:
+            out &= blocked(truth, x, np.broadcast_to(pos, x.shape))
+        return out
+
+    done = np.zeros(len(points), bool)
+    for c2w in cameras:
+        idx = np.flatnonzero(~done)
+        uv = project(intr, c2w, points[idx])
+        idx = idx[np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < intr.w)
+                  & (uv[:, 1] >= 0) & (uv[:, 1] < intr.h)]
+        if not len(idx):
+            continue
+        eye = c2w[:3, 3]
+        front, met, d = first_hit(fit, eye, points[idx])
+        along = d @ normal
+        s = np.where(along != 0, (centre - eye) @ normal / np.where(along != 0, along, 1), -1)
+        ground = eye + s[:, None] * d
+        floor_seen = (s > 0) & ~blocked(truth, np.broadcast_to(eye, ground.shape), ground)
+        floor_lit = ~dark(ground)
+        done[idx[met & floor_seen & floor_lit & dark(front)]] = True
+    return done
 
 
 def classify(run: Path) -> dict:
@@ -99,8 +147,17 @@ def classify(run: Path) -> dict:
             if len(idx):
                 eye = np.broadcast_to(c2w[:3, 3], (len(idx), 3))
                 seen[idx[~blocked(both, eye, spot[idx])]] = True
+    fit_only = mi.load_dict({"type": "scene",
+                             "f": {"type": "ply", "filename": str(run / "mesh.ply")}})
+    lights = [np.asarray(light.position, float) for light in ds.lights]
+    shadowed = np.flatnonzero(~lit_any)
+    edge = np.zeros(len(points), bool)
+    edge[shadowed] = outlined(points[shadowed], truth, fit_only, lights, cameras.values(), intr,
+                              centre, normal)
     n = max(len(points), 1)
-    shares = {"in shadow": float(np.sum(~lit_any) / n), "seen": float(np.sum(lit_any & seen) / n),
+    shares = {"outlined": float(np.sum(edge) / n),
+              "in shadow": float(np.sum(~lit_any & ~edge) / n),
+              "seen": float(np.sum(lit_any & seen) / n),
               "in the truth's shadow": float(np.sum(lit_any & ~seen & shadowed_floor) / n)}
     shares["hidden"] = 1.0 - sum(shares.values()) if len(points) else 0.0
     return {"excess": len(points) / max(int(inside.sum()), 1), **shares}

@@ -290,17 +290,19 @@ def _run_with_extra_box(folder, data, lo, hi):
     return folder
 
 
-def test_excess_shadows_tells_material_in_the_shadow_from_material_whose_shadow_is_seen(
+def test_excess_shadows_tells_material_the_masks_cannot_see_from_material_they_can(
         tiny, tmp_path):
     """Beside the ball, on floor the light reaches, a block casts a shadow the cameras see;
-    a slab under the ball lies in its shadow (the light is at (1.5, 3, 1))."""
+    a slab under the ball lies in its shadow, unseen; a post behind the ball, in its shadow
+    too, stands dark against lit floor (the light is at (1.5, 3, 1))."""
     excess = load("excess_shadows")
-    beside = excess.classify(_run_with_extra_box(tmp_path / "beside", tiny,
-                                                 (0.15, 0.3, -0.46), (0.46, 0.45, -0.3)))
-    under = excess.classify(_run_with_extra_box(tmp_path / "under", tiny,
-                                                (-0.4, 0.03, -0.3), (-0.2, 0.08, -0.1)))
-    for row in (beside, under):
+    rows = {name: excess.classify(_run_with_extra_box(tmp_path / name, tiny, lo, hi))
+            for name, lo, hi in [("beside", (0.15, 0.3, -0.46), (0.46, 0.45, -0.3)),
+                                 ("under", (-0.4, 0.03, -0.3), (-0.2, 0.08, -0.1)),
+                                 ("post", (-0.46, 0.03, -0.46), (-0.36, 0.6, -0.36))]}
+    for row in rows.values():
         assert sum(row[c] for c in excess.CLASSES) == pytest.approx(1.0)
         assert 0 < row["excess"] < 0.2
-    assert beside["seen"] > 0.8 and beside["in shadow"] < 0.2
-    assert under["in shadow"] > 0.9
+    assert rows["beside"]["seen"] > 0.8
+    assert rows["under"]["in shadow"] > 0.9
+    assert rows["post"]["outlined"] > 0.4
