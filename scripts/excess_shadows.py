@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Whether any mask could ask a fit's excess material to go, through the shadow it casts.
+"""Whether any mask could ask a fit's excess material to go: by its shadow or its outline.
 
     python scripts/excess_shadows.py runs/validation-default/*_l1
 
