@@ -55,6 +55,12 @@ def blocked(scene, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array(scene.ray_test(ray), bool)
 
 
+def in_image(intr, uv: np.ndarray) -> np.ndarray:
+    """Which pixel coordinates ``uv`` (N, 2; NaN behind the camera) fall in the image."""
+    return np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < intr.w) & (uv[:, 1] >= 0) \
+        & (uv[:, 1] < intr.h)
+
+
 def first_hit(scene, eye: np.ndarray, points: np.ndarray):
     """Where the rays from ``eye`` (3,) toward ``points`` (N, 3) first meet ``scene``: the
     points (N, 3), whether they met it (N,), and the unit directions (N, 3)."""
@@ -68,11 +74,12 @@ def first_hit(scene, eye: np.ndarray, points: np.ndarray):
     return eye + np.where(np.isfinite(t), t, 0.0)[:, None] * d, np.isfinite(t), d
 
 
-def outlined(points, truth, fit, lights, cameras, intr, centre, normal) -> np.ndarray:
+def outlined(points, truth, fit, lights, cameras, intr, floor) -> np.ndarray:
     """Which ``points`` (in the truth's shadow from every light) some camera sees behind a
     dark surface of the fit where, in the truth, its ray reaches lit floor (class
     "outlined" of the module's docstring)."""
     from shadowcarve.cameras import project
+    from shadowcarve.model.rays import receiver_distance
 
     def dark(x):
         out = np.ones(len(x), bool)
@@ -84,16 +91,14 @@ def outlined(points, truth, fit, lights, cameras, intr, centre, normal) -> np.nd
     for c2w in cameras:
         idx = np.flatnonzero(~done)
         uv = project(intr, c2w, points[idx])
-        idx = idx[np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < intr.w)
-                  & (uv[:, 1] >= 0) & (uv[:, 1] < intr.h)]
+        idx = idx[in_image(intr, uv)]
         if not len(idx):
             continue
         eye = c2w[:3, 3]
         front, met, d = first_hit(fit, eye, points[idx])
-        along = d @ normal
-        s = np.where(along != 0, (centre - eye) @ normal / np.where(along != 0, along, 1), -1)
-        ground = eye + s[:, None] * d
-        floor_seen = (s > 0) & ~blocked(truth, np.broadcast_to(eye, ground.shape), ground)
+        t = receiver_distance(np.broadcast_to(eye, d.shape), d, [floor], bounded=False)
+        ground = eye + np.where(np.isfinite(t), t, 0.0)[:, None] * d
+        floor_seen = np.isfinite(t) & ~blocked(truth, np.broadcast_to(eye, ground.shape), ground)
         floor_lit = ~dark(ground)
         done[idx[met & floor_seen & floor_lit & dark(front)]] = True
     return done
@@ -108,6 +113,7 @@ def classify(run: Path) -> dict:
     from shadowcarve.cameras import project
     from shadowcarve.data.dataset import load_dataset
     from shadowcarve.fitting.metrics import GroundTruth, inside_lattice
+    from shadowcarve.model.rays import receiver_distance
 
     ds = load_dataset(Path(json.loads((run / "metrics.json").read_text())["dataset"]))
     truth_path = str(ds.root / ds.gt_mesh_path)
@@ -120,40 +126,35 @@ def classify(run: Path) -> dict:
     inside = gt.inside.reshape(-1)
     points = lattice[fit & ~inside]
     floor = ds.receivers[0]
-    centre, normal = np.asarray(floor.center, float), np.asarray(floor.normal, float)
     cameras = {f.camera_index: np.asarray(f.c2w, float) for f in ds.frames}
     intr = ds.frames[0].intrinsics
+    lights = [np.asarray(light.position, float) for light in ds.lights]
     lit_any = np.zeros(len(points), bool)
     seen = np.zeros(len(points), bool)
     shadowed_floor = np.ones(len(points), bool)  # in the truth's shadow for every lighting light
-    for light in ds.lights:
-        pos = np.asarray(light.position, float)
+    for pos in lights:
         lit = ~blocked(truth, points, np.broadcast_to(pos, points.shape))
         lit_any |= lit
-        d = points - pos
-        along = d @ normal
-        s = np.where(along != 0, (centre - pos) @ normal / np.where(along != 0, along, 1), -1)
-        falls = lit & (s > 1)  # the shadow reaches the floor beyond the point
-        spot = pos + s[:, None] * d
+        reach = np.linalg.norm(points - pos, axis=1)
+        u = (points - pos) / np.maximum(reach, 1e-12)[:, None]
+        t = receiver_distance(np.broadcast_to(pos, u.shape), u, [floor], bounded=False)
+        falls = lit & np.isfinite(t) & (t > reach)  # the shadow reaches the floor beyond it
+        spot = pos + np.where(np.isfinite(t), t, 0.0)[:, None] * u
         dark = np.zeros(len(points), bool)
         idx = np.flatnonzero(falls)
         dark[idx] = blocked(truth, spot[idx], np.broadcast_to(pos, (len(idx), 3)))
         shadowed_floor &= ~lit | dark
         for c2w in cameras.values():
-            uv = project(intr, c2w, spot)
-            inside_image = np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < intr.w) \
-                & (uv[:, 1] >= 0) & (uv[:, 1] < intr.h)
-            idx = np.flatnonzero(falls & ~dark & ~seen & inside_image)
+            idx = np.flatnonzero(falls & ~dark & ~seen & in_image(intr, project(intr, c2w, spot)))
             if len(idx):
                 eye = np.broadcast_to(c2w[:3, 3], (len(idx), 3))
                 seen[idx[~blocked(both, eye, spot[idx])]] = True
     fit_only = mi.load_dict({"type": "scene",
                              "f": {"type": "ply", "filename": str(run / "mesh.ply")}})
-    lights = [np.asarray(light.position, float) for light in ds.lights]
     shadowed = np.flatnonzero(~lit_any)
     edge = np.zeros(len(points), bool)
     edge[shadowed] = outlined(points[shadowed], truth, fit_only, lights, cameras.values(), intr,
-                              centre, normal)
+                              floor)
     n = max(len(points), 1)
     shares = {"outlined": float(np.sum(edge) / n),
               "in shadow": float(np.sum(~lit_any & ~edge) / n),
