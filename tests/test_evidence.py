@@ -184,7 +184,7 @@ def test_a_node_spacing_covers_focal_times_spacing_over_depth_pixels():
     from types import SimpleNamespace
 
     from shadowcarve.cameras import Intrinsics, look_at
-    from shadowcarve.fitting.frames import voxel_footprint
+    from shadowcarve.fitting.frames import pixel_length, voxel_footprint
 
     toward = look_at((0.0, 0.0, 3.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0))
     away = look_at((0.0, 0.0, 3.0), (0.0, 0.0, 6.0), (0.0, 1.0, 0.0))
@@ -193,8 +193,10 @@ def test_a_node_spacing_covers_focal_times_spacing_over_depth_pixels():
                              full_size=(128, 128), cameras=np.stack([toward, away]))
     lo, hi = (-0.5, -0.5, -0.5), (0.5, 0.5, 0.5)
     assert np.isclose(voxel_footprint(frames, lo, hi, 10), 64.0 * 0.1 / 3.0)
+    assert np.isclose(pixel_length(frames, lo, hi), 3.0 / 32.0)  # a working pixel
     frames.cameras = away[None]
     assert voxel_footprint(frames, lo, hi, 10) == 0.0  # no camera faces the box
+    assert pixel_length(frames, lo, hi) == 0.0
 
 
 def test_the_compact_test_asks_the_compact_schedules_grid_not_the_image():

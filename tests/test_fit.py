@@ -324,6 +324,11 @@ def test_a_stage_marches_at_its_own_supersampling(tiny, tmp_path):
     first, last = shadow_config(cfg, cfg.stages[0]), shadow_config(cfg)
     assert first.samples_per_voxel == 2 * last.samples_per_voxel  # per marched voxel
     assert 2 * first.shadow_bias_voxels == last.shadow_bias_voxels
+    # The light rays' spacing is a world length, a fraction of the masks' pixel at any grid.
+    pixel = 0.03
+    assert shadow_config(cfg, cfg.stages[0], pixel).light_ray_spacing == \
+        shadow_config(cfg, pixel=pixel).light_ray_spacing == pixel / cfg.model.light_rays_per_pixel
+    assert last.light_ray_spacing == 0.0  # no pixel given: no bound
 
 
 def test_views_and_eval_every(tiny, tmp_path):

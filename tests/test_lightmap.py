@@ -7,7 +7,7 @@ import pytest
 from shadowcarve.elements import Bounds, Light
 from shadowcarve.model import reference
 from shadowcarve.model.grid import DensityGrid
-from shadowcarve.model.light_views import light_views
+from shadowcarve.model.light_views import light_views, rays_for_spacing
 from shadowcarve.model.lightmap import DeepShadowMap
 
 from .gradcheck import check_gradient
@@ -95,3 +95,30 @@ def test_gradient_through_the_light_march(name):
 
     grad = check_gradient(loss, rng.normal(size=res**3) * 0.5 + 2.0, eps=2e-2)
     assert np.abs(grad).max() > 1e-4
+
+
+def _widest_gap(light, res):
+    """The largest world distance between neighbouring light rays of ``light``'s views of
+    ``res`` rays per side, at the box's farthest distance from the light."""
+    gaps = []
+    for v in light_views(light, BOUNDS, res, 0.05):
+        u0, u1, v0, v1 = v.window
+        c = (np.arange(res) + 0.5) / res
+        uu, vv = np.meshgrid(u0 + c * (u1 - u0), v0 + c * (v1 - v0))
+        fwd, right, up = (np.asarray(a, float) for a in (v.forward, v.right, v.up))
+        offsets = uu[..., None] * right + vv[..., None] * up
+        if v.perspective:
+            d = fwd + offsets
+            points = v.r_range[1] * d / np.linalg.norm(d, axis=-1, keepdims=True)
+        else:
+            points = offsets
+        gaps += [np.linalg.norm(np.diff(points, axis=a), axis=-1).max() for a in (0, 1)]
+    return max(gaps)
+
+
+@pytest.mark.parametrize("name", ["point", "point inside", "directional", "spot"])
+def test_rays_for_spacing_spaces_the_rays_that_far_apart_at_most(name):
+    spacing = 0.02
+    n = rays_for_spacing(LIGHTS[name], BOUNDS, spacing)
+    assert _widest_gap(LIGHTS[name], n) <= spacing
+    assert _widest_gap(LIGHTS[name], n * 3 // 4) > spacing  # not far more rays than needed

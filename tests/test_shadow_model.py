@@ -247,3 +247,17 @@ def test_box_filtered_normals_follow_a_voxel_staircase_better(variant):
     raw, blurred = raw.reshape((res,) * 3)[at], blurred.reshape((res,) * 3)[at]
     assert np.mean(blurred) < 0.5 * np.mean(raw)
     assert np.percentile(blurred, 90) < 15.0 < np.percentile(raw, 90)
+
+
+def test_a_light_ray_spacing_bounds_the_light_maps_rays_not_below_the_grids_need():
+    from shadowcarve.model.light_views import rays_for_spacing
+
+    grid = DensityGrid(BOUNDS, 64)  # two rays per node: 128 per side
+    light = LIGHTS["point"]
+    for spacing in (0.05, 0.001):
+        model = ShadowModel([light], [FLOOR], BOUNDS, ShadowConfig(light_ray_spacing=spacing))
+        rays = {v.res for v in model.shadow_map(0, grid).views}
+        assert rays == {min(128, rays_for_spacing(light, BOUNDS, spacing))}
+    assert rays == {128}  # the finer spacing asks for more than the grid does
+    unbounded = ShadowModel([light], [FLOOR], BOUNDS, ShadowConfig())
+    assert {v.res for v in unbounded.shadow_map(0, grid).views} == {128}

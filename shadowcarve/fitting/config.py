@@ -170,6 +170,11 @@ class ModelConfig:
     normal_blur_nodes: int = field(default=0, metadata=_range(0, 8))
     """Box-filter the marched density over this many nodes each way before taking the
     oblique bias's normal (``ShadowConfig.normal_blur_nodes``); 0: unfiltered."""
+    light_rays_per_pixel: float = field(default=2.0, metadata=_range(0.0, 16.0))
+    """Light rays need be no closer together, where they cross the box, than this many per
+    working pixel at the box's centre (``ShadowConfig.light_ray_spacing``), whatever the
+    grid: 2 samples the masks' pixels at their Nyquist rate. It bounds the light maps of
+    fine grids only; 0: two rays per node at any grid."""
     sparse: str = field(default="auto", metadata=_range(choices=("auto", "always", "never")))
     """March only the cells that can hold density (``model/occupancy.py``): rays skip the
     empty space before and after them, light rays also stop where they turn opaque, and
@@ -356,9 +361,11 @@ def marched_factor(cfg: FitConfig, stage: Stage | None = None) -> int:
     return (stage.supersample if stage is not None else 0) or cfg.model.supersample
 
 
-def shadow_config(cfg: FitConfig, stage: Stage | None = None):
+def shadow_config(cfg: FitConfig, stage: Stage | None = None, pixel: float = 0.0):
     """The forward model's settings for the marched grid of a fit's ``stage`` (default:
-    the last, what the fit ends on and is evaluated with).
+    the last, what the fit ends on and is evaluated with), with the masks' working pixels
+    ``pixel`` world units wide at the box (``frames.pixel_length``; 0: not bounding the
+    light maps).
 
     ``samples_per_voxel`` is per voxel of the fit's grid; the marched grid is
     :func:`marched_factor` times finer, so its per-voxel settings are scaled to keep the
@@ -376,4 +383,6 @@ def shadow_config(cfg: FitConfig, stage: Stage | None = None):
                         shadow_bias_max_voxels=cfg.model.shadow_bias_max_voxels * f,
                         shadow_bias_rule=cfg.model.shadow_bias_rule,
                         normal_blur_nodes=cfg.model.normal_blur_nodes,
-                        light_res_factor=base.light_res_factor / f)
+                        light_res_factor=base.light_res_factor / f,
+                        light_ray_spacing=pixel / cfg.model.light_rays_per_pixel
+                        if pixel > 0 and cfg.model.light_rays_per_pixel > 0 else 0.0)

@@ -16,7 +16,7 @@ from ..model.jit import point_array, vector_array
 from ..model.shadow import ShadowConfig, ShadowModel
 from .config import FitConfig, marched_factor, shadow_config
 from .fit_occupancy import sparse_occupancy
-from .frames import FrameSet
+from .frames import FrameSet, pixel_length
 from .mesh import density_level, extract
 from .mesh_masks import mask_iou
 from .metrics import GroundTruth, geometry, mask_metrics
@@ -195,7 +195,8 @@ class Evaluator:
         carve_bias = cfg.model.shadow_bias_voxels * cfg.carve.resolution / fit_res
         # Built once: each model caches its light maps' geometry.
         self._models = {
-            True: ShadowModel(dataset.lights, dataset.receivers, bounds, shadow_config(cfg)),
+            True: ShadowModel(dataset.lights, dataset.receivers, bounds,
+                              shadow_config(cfg, pixel=pixel_length(frames, bounds.lo, bounds.hi))),
             False: ShadowModel(dataset.lights, dataset.receivers, bounds,
                                ShadowConfig(test=cfg.shadow_test, samples_per_voxel=spv,
                                             shadow_bias_voxels=carve_bias))}

@@ -144,6 +144,15 @@ def compact_masks(masks: np.ndarray, width: float, max_thin: float) -> bool:
     return thin_fraction(masks, width) <= max_thin
 
 
+def centre_depths(frames: FrameSet, lo, hi) -> np.ndarray:
+    """Depth of the box ``lo``..``hi``'s centre along each camera's view axis, for the
+    cameras it is in front of, shape (n,) with n <= n_cameras."""
+    centre = 0.5 * (np.asarray(lo, float) + np.asarray(hi, float))
+    # OpenGL cameras look along their -z axis.
+    depth = -np.einsum("cj,cj->c", frames.cameras[:, :3, 2], centre - frames.cameras[:, :3, 3])
+    return depth[depth > 0]
+
+
 def voxel_footprint(frames: FrameSet, lo, hi, resolution: int) -> float:
     """Width in pixels of the dataset's masks that one node spacing of a grid of
     ``resolution`` nodes per axis over the box ``lo``..``hi`` covers at the box's centre:
@@ -152,11 +161,15 @@ def voxel_footprint(frames: FrameSet, lo, hi, resolution: int) -> float:
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     spacing = float(np.prod(hi - lo)) ** (1.0 / 3.0) / resolution
     focal = frames.intrinsics.fl_x * frames.full_size[0] / frames.intrinsics.w
-    centre = 0.5 * (lo + hi)
-    # OpenGL cameras look along their -z axis.
-    depth = -np.einsum("cj,cj->c", frames.cameras[:, :3, 2], centre - frames.cameras[:, :3, 3])
-    depth = depth[depth > 0]
+    depth = centre_depths(frames, lo, hi)
     return float(np.median(focal * spacing / depth)) if depth.size else 0.0
+
+
+def pixel_length(frames: FrameSet, lo, hi) -> float:
+    """World width of one working pixel at the centre of the box ``lo``..``hi``: the
+    median over the cameras in front of it (0 if none is)."""
+    depth = centre_depths(frames, lo, hi)
+    return float(np.median(depth) / frames.intrinsics.fl_x) if depth.size else 0.0
 
 
 def mask_sample(masks: np.ndarray) -> np.ndarray:

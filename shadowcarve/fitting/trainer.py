@@ -28,7 +28,7 @@ from ..model.shadow import ShadowModel
 from . import regularizers
 from .config import FitConfig, Stage, marched_factor, shadow_config
 from .fit_occupancy import OCCUPANCY_EVERY, negligible_raw, resample_mask, sparse_occupancy
-from .frames import FrameSet
+from .frames import FrameSet, pixel_length
 from .optim import Adam
 from .tiles import TileSampler
 
@@ -110,6 +110,7 @@ class Trainer:
                  bounds: Bounds, cfg: FitConfig, hull: np.ndarray | None = None,
                  evaluate=None):
         self.frames, self.lights, self.receivers, self.bounds = frames, lights, receivers, bounds
+        self.pixel = pixel_length(frames, bounds.lo, bounds.hi)
         self.cfg, self.hull, self.evaluate = cfg, hull, evaluate
         origins, directions = frames.rays()
         self.origins, self.directions = point_array(origins), vector_array(directions)
@@ -282,7 +283,7 @@ class Trainer:
         rng = np.random.default_rng([self.cfg.seed, k])
         self.factor = marched_factor(self.cfg, stage)
         model = ShadowModel(self.lights, self.receivers, self.bounds,
-                            shadow_config(self.cfg, stage))
+                            shadow_config(self.cfg, stage, self.pixel))
         if stage.sigma_px not in self._targets:  # this stage's and all later ones' at once
             self._targets = self.frames.targets_for(
                 [s.sigma_px for s in self.cfg.stages[k:]] or [stage.sigma_px])

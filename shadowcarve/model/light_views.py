@@ -113,6 +113,19 @@ def light_views(light: Light, bounds: Bounds, res: int, step: float) -> list[Lig
     return views
 
 
+def rays_for_spacing(light: Light, bounds: Bounds, spacing: float) -> int:
+    """Light rays per side of each of a light's views enough to space them at most
+    ``spacing`` world units apart wherever they cross ``bounds``: in the widest view, at
+    the box's far end (a pinhole's rays spread with distance)."""
+    # The windows without their margin; a margin of 1.5 rays each side widens a view of
+    # n rays by 3 / n, which 3 more rays than the bare width needs always make up for.
+    views = light_views(light, bounds, 1 << 30, float(np.linalg.norm(
+        np.asarray(bounds.hi, float) - np.asarray(bounds.lo, float))))
+    widest = max(max(v.window[1] - v.window[0], v.window[3] - v.window[2])
+                 * (v.r_range[1] if v.perspective else 1.0) for v in views)
+    return int(np.ceil(widest / spacing)) + 3
+
+
 @dataclass
 class ViewRays:
     """The light rays of one view in the grid's unit-cube frame (see :class:`Segments`)."""

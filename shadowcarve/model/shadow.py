@@ -40,6 +40,7 @@ from ..elements import Bounds, Light, Receiver
 from .falling import falling_length
 from .grid import DensityGrid
 from .jit import opaque_float, point3, vector3
+from .light_views import rays_for_spacing
 from .lightmap import DeepShadowMap, MarchedShadowMap, stored_slices
 from .march import march, occupied_part
 from .rays import box_interval, receiver_hit, segments
@@ -64,6 +65,11 @@ class ShadowConfig:
     """Camera and light samples per voxel length along a ray."""
     light_res_factor: float = 2.0
     """Light rays per side of a shadow-map view, per grid node per side."""
+    light_ray_spacing: float = 0.0
+    """Fewer light rays than ``light_res_factor`` gives where rays this many world units
+    apart wherever they cross the box suffice (0: no such bound). A fit sets a fraction of
+    a working pixel at the box (``fitting.config.shadow_config``): a light map finer than
+    the masks draws no detail their pixels can show."""
     beta: float = 1e-2
     """Depth test: soft-step width, as a fraction of the box diagonal."""
     epsilon: float = 0.0
@@ -138,6 +144,9 @@ class ShadowModel:
         key = (light_index, grid.res)
         if key not in self._maps:
             res = max(8, int(round(self.config.light_res_factor * grid.res)))
+            if self.config.light_ray_spacing > 0:
+                res = min(res, max(8, rays_for_spacing(self.lights[light_index], self.bounds,
+                                                       self.config.light_ray_spacing)))
             self._maps[key] = DeepShadowMap(self.lights[light_index], self.bounds, res,
                                             self.step_length(grid), self.receivers)
         return self._maps[key]
