@@ -55,12 +55,6 @@ def blocked(scene, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array(scene.ray_test(ray), bool)
 
 
-def in_image(intr, uv: np.ndarray) -> np.ndarray:
-    """Which pixel coordinates ``uv`` (N, 2; NaN behind the camera) fall in the image."""
-    return np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < intr.w) & (uv[:, 1] >= 0) \
-        & (uv[:, 1] < intr.h)
-
-
 def first_hit(scene, eye: np.ndarray, points: np.ndarray):
     """Where the rays from ``eye`` (3,) toward ``points`` (N, 3) first meet ``scene``: the
     points (N, 3), whether they met it (N,), and the unit directions (N, 3)."""
@@ -78,7 +72,7 @@ def outlined(points, truth, fit, lights, cameras, intr, floor) -> np.ndarray:
     """Which ``points`` (in the truth's shadow from every light) some camera sees behind a
     dark surface of the fit where, in the truth, its ray reaches lit floor (class
     "outlined" of the module's docstring)."""
-    from shadowcarve.cameras import project
+    from shadowcarve.cameras import in_image, project
     from shadowcarve.model.rays import receiver_distance
 
     def dark(x):
@@ -110,7 +104,7 @@ def classify(run: Path) -> dict:
     import mitsuba as mi
     import trimesh
 
-    from shadowcarve.cameras import project
+    from shadowcarve.cameras import in_image, project
     from shadowcarve.data.dataset import load_dataset
     from shadowcarve.fitting.metrics import GroundTruth, inside_lattice
     from shadowcarve.model.rays import receiver_distance

@@ -119,6 +119,14 @@ def project(intr: Intrinsics, c2w: np.ndarray, points: np.ndarray) -> np.ndarray
     return uv
 
 
+def in_image(intr: Intrinsics, uv: np.ndarray) -> np.ndarray:
+    """Which pixel coordinates ``uv`` (N, 2; NaN behind the camera, as :func:`project`
+    gives them) fall inside the image: bool (N,)."""
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] < intr.w) \
+            & (uv[:, 1] >= 0) & (uv[:, 1] < intr.h)
+
+
 @dataclass(frozen=True)
 class Orbit:
     """Cameras spread evenly over a band of a sphere, all looking at a target."""

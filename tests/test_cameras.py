@@ -92,3 +92,12 @@ def test_synthesized_image_is_not_mirrored(tmp_path):
     rows, cols = np.nonzero(depth > 0)
     assert len(rows) > 10
     assert rows.max() < 15 and cols.min() >= 20  # top half (v down), right half
+
+
+def test_in_image_keeps_the_pixels_inside_and_drops_points_behind():
+    from shadowcarve.cameras import in_image
+
+    intr = Intrinsics(4, 2, 1.0, 1.0, 2.0, 1.0)
+    uv = np.array([[0.0, 0.0], [3.99, 1.99], [4.0, 1.0], [1.0, 2.0], [-0.01, 1.0],
+                   [np.nan, np.nan]])
+    assert in_image(intr, uv).tolist() == [True, True, False, False, False, False]

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cameras import pixel_rays, project
+from ..cameras import in_image, pixel_rays, project
 from ..elements import Bounds, Light, Receiver
 from ..errors import DatasetError
 from ..model.rays import receiver_distance
@@ -135,8 +135,7 @@ def points_bounds(poses: CapturePoses, floor: Receiver | None) -> Bounds | None:
     seen = np.zeros(len(pts))
     for c2w, intr in zip(poses.c2w, poses.intrinsics):
         uv = project(intr, c2w, pts)
-        with np.errstate(invalid="ignore"):
-            seen += (uv[:, 0] >= 0) & (uv[:, 0] < intr.w) & (uv[:, 1] >= 0) & (uv[:, 1] < intr.h)
+        seen += in_image(intr, uv)
     pts = pts[seen >= SEEN_BY * len(poses.c2w)]
     if len(pts) < 10:
         return None

@@ -22,7 +22,7 @@ import drjit as dr
 import numpy as np
 from scipy import ndimage
 
-from ..cameras import project
+from ..cameras import in_image, project
 from ..model.grid import DensityGrid
 from ..model.jit import point_array, vector_array
 from .evidence import TrainingError, rounded_px, silent_edits, with_raw
@@ -90,8 +90,7 @@ def outline_hull(grid: DensityGrid, error: TrainingError, frames: FrameSet,
             for camera, outline in zip(batch, outlines):
                 uv = project(intr, frames.cameras[camera], nodes)
                 px = np.floor(np.nan_to_num(uv, nan=-1.0)).astype(int)
-                seen = np.isfinite(uv).all(axis=1) & (px[:, 0] >= 0) & (px[:, 0] < intr.w) \
-                    & (px[:, 1] >= 0) & (px[:, 1] < intr.h)
+                seen = in_image(intr, uv)
                 inside[seen] &= outline[px[seen, 1], px[seen, 0]]
     out = np.zeros(grid.res**3, bool)
     out[tested] = inside
