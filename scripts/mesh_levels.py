@@ -32,14 +32,13 @@ def silhouettes(ds, grid, meshes, cfg):
     """Mesh vs density silhouettes from the level rule's training cameras: [(IoU, area
     ratio)] per mesh (the density as the run's forward model marches it)."""
     from shadowcarve.fitting import level
-    from shadowcarve.fitting.config import marched_factor, shadow_config
-    from shadowcarve.fitting.frames import load_frames, pixel_length
-    from shadowcarve.model.shadow import ShadowModel
+    from shadowcarve.fitting.config import marched_factor
+    from shadowcarve.fitting.evaluate import fitted_model
+    from shadowcarve.fitting.frames import load_frames
 
     frames = load_frames(ds, cfg.data.image_size, 10)
     origins, directions = level.camera_rays(frames)
-    pixel = pixel_length(frames, grid.bounds.lo, grid.bounds.hi)
-    model = ShadowModel(ds.lights, ds.receivers, grid.bounds, shadow_config(cfg, pixel=pixel))
+    model = fitted_model(ds, frames, grid.bounds, cfg)
     seen, hits = level.silhouettes(model, grid.marched(marched_factor(cfg)), meshes,
                                    origins, directions)
     return [(np.count_nonzero(hit & seen) / max(np.count_nonzero(hit | seen), 1),

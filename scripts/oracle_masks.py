@@ -62,11 +62,10 @@ def as_run(run: Path, depths, factors=None, resolutions=None) -> list[dict]:
 
     from shadowcarve.data.dataset import load_dataset
     from shadowcarve.elements import Bounds
-    from shadowcarve.fitting.config import marched_factor, shadow_config
-    from shadowcarve.fitting.evaluate import heldout_metrics
-    from shadowcarve.fitting.frames import load_frames, pixel_length
+    from shadowcarve.fitting.config import marched_factor
+    from shadowcarve.fitting.evaluate import fitted_model, heldout_metrics
+    from shadowcarve.fitting.frames import load_frames
     from shadowcarve.fitting.runs import run_config
-    from shadowcarve.model.shadow import ShadowModel
 
     metrics = json.loads((run / "metrics.json").read_text())
     cfg = run_config(run)
@@ -75,8 +74,7 @@ def as_run(run: Path, depths, factors=None, resolutions=None) -> list[dict]:
     frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views,
                          cfg.data.min_image_size, cfg.data.max_thin_fraction)
     heldout = [int(i) for i in np.flatnonzero(frames.heldout)]
-    pixel = pixel_length(frames, bounds.lo, bounds.hi)
-    model = ShadowModel(ds.lights, ds.receivers, bounds, shadow_config(cfg, pixel=pixel))
+    model = fitted_model(ds, frames, bounds, cfg)
     mesh = trimesh.load(ds.root / ds.gt_mesh_path, force="mesh")
     with np.load(run / "density.npz") as data:
         run_res = int(data["sigma"].shape[0])

@@ -29,18 +29,16 @@ def main() -> int:
     from shadowcarve.backend import init
 
     init("cpu")
-    from shadowcarve.fitting.config import marched_factor, shadow_config
-    from shadowcarve.fitting.evaluate import heldout_metrics
-    from shadowcarve.fitting.frames import load_frames, pixel_length
+    from shadowcarve.fitting.config import marched_factor
+    from shadowcarve.fitting.evaluate import fitted_model, heldout_metrics
+    from shadowcarve.fitting.frames import load_frames
     from shadowcarve.fitting.runs import load_run
-    from shadowcarve.model.shadow import ShadowModel
 
     ds, grid, cfg = load_run(args.run)
     res = grid.res
     frames = load_frames(ds, cfg.data.image_size, cfg.data.holdout_every, cfg.data.views)
     heldout = [int(i) for i in np.flatnonzero(frames.heldout)]
-    pixel = pixel_length(frames, grid.bounds.lo, grid.bounds.hi)
-    model = ShadowModel(ds.lights, ds.receivers, grid.bounds, shadow_config(cfg, pixel=pixel))
+    model = fitted_model(ds, frames, grid.bounds, cfg)
     for r in [res, *args.res]:
         g = grid if r == res else grid.upsampled(r)
         numbers = heldout_metrics(model, g.marched(marched_factor(cfg)), ds, heldout)

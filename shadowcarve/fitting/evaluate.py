@@ -172,6 +172,15 @@ def evaluation_samples(cfg: FitConfig) -> float:
     return shadow_config(cfg).samples_per_voxel * marched_factor(cfg)
 
 
+def fitted_model(dataset: Dataset, frames: FrameSet, bounds: Bounds,
+                 cfg: FitConfig) -> ShadowModel:
+    """The forward model a fit's result is predicted with: the last stage's settings, with
+    the light maps bounded by ``frames``' working pixel at ``bounds`` (what the evaluation
+    and the studies that rebuild a fit's predictions use)."""
+    return ShadowModel(dataset.lights, dataset.receivers, bounds,
+                       shadow_config(cfg, pixel=pixel_length(frames, bounds.lo, bounds.hi)))
+
+
 class Evaluator:
     """Held-out mask metrics and, with a ground truth, geometry metrics of a grid.
 
@@ -195,8 +204,7 @@ class Evaluator:
         carve_bias = cfg.model.shadow_bias_voxels * cfg.carve.resolution / fit_res
         # Built once: each model caches its light maps' geometry.
         self._models = {
-            True: ShadowModel(dataset.lights, dataset.receivers, bounds,
-                              shadow_config(cfg, pixel=pixel_length(frames, bounds.lo, bounds.hi))),
+            True: fitted_model(dataset, frames, bounds, cfg),
             False: ShadowModel(dataset.lights, dataset.receivers, bounds,
                                ShadowConfig(test=cfg.shadow_test, samples_per_voxel=spv,
                                             shadow_bias_voxels=carve_bias))}
