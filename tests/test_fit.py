@@ -331,6 +331,27 @@ def test_a_stage_marches_at_its_own_supersampling(tiny, tmp_path):
     assert last.light_ray_spacing == 0.0  # no pixel given: no bound
 
 
+def test_a_stage_keeps_the_targets_of_the_stages_still_to_run(tiny):
+    # A frame set's worth of smoothed masks per width: a finished stage's go.
+    from shadowcarve.data.dataset import load_dataset
+    from shadowcarve.fitting.frames import load_frames
+    from shadowcarve.fitting.trainer import Trainer
+
+    ds = load_dataset(tiny)
+    stages = [{"resolution": 8, "sigma_px": s, "iterations": 1, "lr": 0.2}
+              for s in (2.0, 1.0, 1.0, 0.5)]
+    cfg = merge(shrunk("quick"), {"stages": stages}, "test")
+    frames = load_frames(ds, 16, cfg.data.holdout_every)
+    trainer = Trainer(frames, ds.lights, ds.receivers, ds.bounds, cfg, None)
+    kept = []
+    for k in range(len(stages)):
+        trainer.run_stage(k)
+        kept.append(sorted(trainer._targets))
+    trainer.refine(1)
+    kept.append(sorted(trainer._targets))
+    assert kept == [[0.5, 1.0, 2.0], [0.5, 1.0], [0.5, 1.0], [0.5], [0.5]]
+
+
 def test_views_and_eval_every(tiny, tmp_path):
     cfg = merge(shrunk("quick"), {"data": {"views": 3, "image_size": 16}, "eval_every": 1,
                                   "stages": [{"resolution": 8, "sigma_px": 1.0,

@@ -461,11 +461,11 @@ def brute_force_distance(tau: np.ndarray, cap: float) -> np.ndarray:
     from scipy import ndimage
 
     cost = ndimage.grey_erosion(tau, size=(3, 3, 3), mode="constant", cval=0.0)
-    res = tau.shape[0]
+    top = [n - 1 for n in tau.shape]
     dist = np.full(tau.shape, np.inf)
     heap = []
-    for n in itertools.product(range(res), repeat=3):
-        on_border = min(n) == 0 or max(n) == res - 1
+    for n in itertools.product(*(range(k) for k in tau.shape)):
+        on_border = min(n) == 0 or any(a == t for a, t in zip(n, top))
         start = 0.0 if cost[n] <= 0 else (cost[n] if on_border else np.inf)
         if start < dist[n]:
             dist[n] = start
@@ -477,7 +477,7 @@ def brute_force_distance(tau: np.ndarray, cap: float) -> np.ndarray:
             continue
         for m in moves:
             q = tuple(a + b for a, b in zip(n, m))
-            if min(q) < 0 or max(q) >= res:
+            if min(q) < 0 or any(a > t for a, t in zip(q, top)):
                 continue
             if d + cost[q] < dist[q]:
                 dist[q] = d + cost[q]
@@ -495,6 +495,37 @@ def test_the_optical_distance_is_the_shortest_path_s():
     got = optical_distance(tau, 12.0)
     np.testing.assert_allclose(got, brute_force_distance(tau, 12.0), rtol=1e-5, atol=1e-5)
     assert got.max() > 3.0 and got[5, 3, 5] == 0.0 and got[5, 6, 5] < got[6, 6, 5]
+
+
+@pytest.mark.parametrize("slab", [1, 3, 5])
+def test_the_optical_distance_relaxed_slab_by_slab_is_the_shortest_path(slab):
+    """Slabs thinner than the grid, and a winding tunnel whose shortest path runs against
+    the order the slabs are relaxed in, so that later sweeps over a shrinking box finish it."""
+    from shadowcarve.fitting.fit_occupancy import optical_distance
+
+    rng = np.random.default_rng(7)
+    tau = np.zeros((14, 12, 13))
+    tau[1:13, 1:11, 1:12] = rng.uniform(0.5, 3.0, (12, 10, 11))
+    tau[12, 5, 1:6] = 0.0  # into the block at the last plane, then back up toward the first
+    tau[2:13, 5, 5] = 0.0
+    tau[2, 2:6, 5] = 0.0
+    got = optical_distance(tau, 12.0, slab=slab)
+    assert got.dtype == np.float32
+    np.testing.assert_allclose(got, brute_force_distance(tau, 12.0), rtol=1e-5, atol=1e-5)
+    assert got[2, 3, 5] == 0.0 and 0.0 < got[6, 8, 8] < 12.0
+
+
+def test_the_optical_distance_follows_a_front_one_node_at_a_time():
+    """A dead-end corridor through an opaque wall, entered from the grid's side: each
+    relaxation moves the front one node along it and changes nothing else, so the next
+    one must look beyond the nodes that changed."""
+    from shadowcarve.fitting.fit_occupancy import optical_distance
+
+    tau = np.full((7, 7, 15), 1000.0)
+    tau[3, 3, :12] = 0.1
+    got = optical_distance(tau, 50.0)
+    np.testing.assert_allclose(got, brute_force_distance(tau, 50.0), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(got[3, 3, 1:13], 0.1 * np.arange(1, 13), rtol=1e-5)
 
 
 def test_solid_nodes_are_deep_inside_opaque_density():

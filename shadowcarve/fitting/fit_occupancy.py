@@ -88,7 +88,12 @@ def _upsampled(mask: np.ndarray, factor: int) -> np.ndarray:
     return np.asarray(fine.array).reshape((res * factor,) * 3)
 
 
-def optical_distance(tau: np.ndarray, cap: float) -> np.ndarray:
+#: Planes (along the first axis) that :func:`optical_distance` relaxes at a time: its
+#: working arrays are a slab's, not the grid's.
+SLAB_PLANES = 32
+
+
+def optical_distance(tau: np.ndarray, cap: float, slab: int = SLAB_PLANES) -> np.ndarray:
     """A lower bound on the optical depth any path from empty space (or from outside the
     grid) crosses to reach each node, capped at ``cap``.
 
@@ -96,24 +101,68 @@ def optical_distance(tau: np.ndarray, cap: float) -> np.ndarray:
     least optical depth of the 27 nodes around where it arrives: no less than the field
     along any straight segment between them (density between nodes is interpolated from
     theirs, through a monotone activation), and a move of up to sqrt(3) voxels is paid as
-    one. Iterated until nothing changes.
+    one. Relaxed in place, ``slab`` planes at a time, over the box of the nodes that can
+    still change (those next to one that changed), until nothing changes: the shortest
+    paths, in any order of relaxation.
 
     Parameters
     ----------
     tau : numpy.ndarray, shape (R, R, R)
         Optical depth across one voxel at each node, [z, y, x].
+
+    Returns
+    -------
+    numpy.ndarray of float32, shape (R, R, R)
     """
-    cost = ndimage.grey_erosion(tau, size=(3, 3, 3), mode="constant", cval=0.0)
-    dist = np.where(cost <= 0.0, 0.0, cap).astype(np.float32)
-    cost = cost.astype(np.float32)
-    for _ in range(tau.shape[0] ** 2):
-        step = np.minimum(ndimage.grey_erosion(dist, size=(3, 3, 3), mode="constant",
-                                               cval=0.0) + cost, cap)
-        new = np.minimum(dist, step)
-        if np.array_equal(new, dist):
-            break
-        dist = new
+    shape = tau.shape
+    cost = np.empty(shape, np.float32)
+    for z in range(0, shape[0], slab):
+        cost[z:z + slab] = _eroded(tau, ((z, min(z + slab, shape[0])), (0, shape[1]),
+                                         (0, shape[2])))
+    dist = np.full(shape, cap, np.float32)
+    dist[cost <= 0.0] = 0.0
+    box = tuple((0, n) for n in shape)
+    while box is not None:
+        changed = None
+        (z0, z1), rest = box[0], box[1:]
+        for z in range(z0, z1, slab):
+            part = ((z, min(z + slab, z1)),) + rest
+            step = _eroded(dist, part)
+            here = tuple(slice(a, b) for a, b in part)
+            step += cost[here]
+            lower = step < dist[here]
+            if lower.any():
+                np.minimum(dist[here], step, out=dist[here])
+                changed = _union(changed, _bounding_box(lower, part))
+        box = None if changed is None else \
+            tuple((max(a - 1, 0), min(b + 1, n)) for (a, b), n in zip(changed, shape))
     return dist
+
+
+def _eroded(values: np.ndarray, box) -> np.ndarray:
+    """The least value of the 27 nodes around each node of ``box`` (``((lo, hi),) * 3``),
+    nodes outside the grid counting as 0, float32."""
+    lo = [max(a - 1, 0) for a, _ in box]
+    hi = [min(b + 1, n) for (_, b), n in zip(box, values.shape)]
+    window = values[tuple(slice(a, b) for a, b in zip(lo, hi))].astype(np.float32, copy=False)
+    eroded = ndimage.grey_erosion(window, size=(3, 3, 3), mode="constant", cval=0.0)
+    return eroded[tuple(slice(a - w, b - w) for (a, b), w in zip(box, lo))]
+
+
+def _bounding_box(flags: np.ndarray, box):
+    """The box (``((lo, hi),) * 3``, grid indices) of the true ``flags`` of ``box``."""
+    out = []
+    for axis, (a, _) in enumerate(box):
+        hit = np.flatnonzero(flags.any(axis=tuple(i for i in range(3) if i != axis)))
+        out.append((a + int(hit[0]), a + int(hit[-1]) + 1))
+    return tuple(out)
+
+
+def _union(box, other):
+    """The box around both (either may be None)."""
+    if box is None or other is None:
+        return other if box is None else box
+    return tuple((min(a, c), max(b, d)) for (a, b), (c, d) in zip(box, other))
 
 
 def marched_solid(sigma: np.ndarray, voxel: float, factor: int) -> np.ndarray:
@@ -164,8 +213,8 @@ def grid_occupancy(grid: DensityGrid, factor: int, allowed: np.ndarray | None = 
         without the optical distance's cost, for a grid predicted only once.
     """
     res = grid.res
-    raw = np.asarray(grid.raw).reshape((res,) * 3)
-    nonempty = marched_nonempty(raw, negligible_raw(grid.activation), allowed, factor)
+    nonempty = marched_nonempty(np.asarray(grid.raw).reshape((res,) * 3),
+                                negligible_raw(grid.activation), allowed, factor)
     if nonempty.shape[0] < 2:
         return None
     if not solid:

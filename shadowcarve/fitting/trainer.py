@@ -284,9 +284,11 @@ class Trainer:
         self.factor = marched_factor(self.cfg, stage)
         model = ShadowModel(self.lights, self.receivers, self.bounds,
                             shadow_config(self.cfg, stage, self.pixel))
+        needed = {s.sigma_px for s in self.cfg.stages[k:]} | {stage.sigma_px}
         if stage.sigma_px not in self._targets:  # this stage's and all later ones' at once
-            self._targets = self.frames.targets_for(
-                [s.sigma_px for s in self.cfg.stages[k:]] or [stage.sigma_px])
+            self._targets = self.frames.targets_for(sorted(needed))
+        # A finished stage's targets are not read again (a frame set's worth each).
+        self._targets = {s: t for s, t in self._targets.items() if s in needed}
         targets = float_array(self._targets[stage.sigma_px])
         allowed_nodes = self.allowed(stage.resolution)
         occupancy = self.occupancy(allowed_nodes)
@@ -295,6 +297,11 @@ class Trainer:
             self.grid.raw = dr.select(allowed > 0, self.grid.raw, EMPTY_RAW)
         for i in range(stage.iterations):
             if i % OCCUPANCY_EVERY == 0 and i > 0:
+                if occupancy is not None:
+                    # The rebuild's NumPy work on the whole grid would stand beside the
+                    # steps' cached blocks; the next step allocates its own again.
+                    occupancy = None
+                    release_cached_memory()
                 occupancy = self.occupancy(allowed_nodes)
             lr = stage.lr * self.cfg.optim.lr_decay ** (i / max(stage.iterations, 1))
             light = self.train_lights[i % len(self.train_lights)]
@@ -311,6 +318,9 @@ class Trainer:
         self.history.stage_times.append(time.perf_counter() - stage_start - evaluating)
         if scheduled:
             self.stages_done = k + 1
+            # The steps' cached blocks fit neither the evaluation's sizes nor a finer
+            # stage's: given back, they do not stand beside the evaluation's own.
+            release_cached_memory()
             self.evaluate_now(k, stage.iterations)
 
     def elapsed(self) -> float:

@@ -21,8 +21,13 @@ light and from run to run (Dr.Jit's kernel cache, ``~/.drjit``, keys on the sour
 
 from __future__ import annotations
 
+import ctypes
+import gc
+
 import drjit as dr
 import numpy as np
+
+_C_LIBRARY = ctypes.CDLL(None)
 
 #: Byte boundary of the NumPy buffers given to Dr.Jit (a cache line, and the widest
 #: packet load: 16 floats).
@@ -30,11 +35,17 @@ ALIGNMENT = 64
 
 
 def release_cached_memory() -> None:
-    """Give Dr.Jit's cache of freed allocations back to the system. Dr.Jit keeps freed
-    blocks for reuse by size, so after a change of grid (a finer stage, the edits after
-    the stages) the last grid's blocks would stay in the process beside the new ones."""
+    """Give Dr.Jit's cache of freed allocations back to the system, and the C heap's free
+    pages. Dr.Jit keeps freed blocks for reuse by size, so after a change of grid (a finer
+    stage, the edits after the stages) the last grid's blocks would stay in the process
+    beside the new ones; the C heap keeps the pages that NumPy's temporaries and the
+    kernels' compilation freed wherever live blocks stand between them."""
     dr.sync_thread()
     dr.flush_malloc_cache()
+    gc.collect()
+    trim = getattr(_C_LIBRARY, "malloc_trim", None)  # glibc's; other C libraries lack it
+    if trim is not None:
+        trim(0)
 
 
 def padded_size(n: int) -> int:
@@ -47,12 +58,19 @@ def padded_size(n: int) -> int:
     return -(-n >> shift) << shift
 
 
+def aligned_empty(shape, dtype) -> np.ndarray:
+    """An uninitialised C-contiguous array whose data starts at :data:`ALIGNMENT`."""
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape)) * dtype.itemsize
+    raw = np.empty(nbytes + ALIGNMENT, np.uint8)
+    start = (-raw.ctypes.data) % ALIGNMENT
+    return raw[start:start + nbytes].view(dtype).reshape(shape)
+
+
 def aligned(values, dtype) -> np.ndarray:
     """A C-contiguous copy of ``values`` as ``dtype`` whose data starts at :data:`ALIGNMENT`."""
     values = np.asarray(values, dtype)
-    raw = np.empty(values.nbytes + ALIGNMENT, np.uint8)
-    start = (-raw.ctypes.data) % ALIGNMENT
-    out = raw[start:start + values.nbytes].view(dtype).reshape(values.shape)
+    out = aligned_empty(values.shape, dtype)
     out[...] = values
     return out
 
@@ -64,10 +82,20 @@ def float_array(values):
     return mi.Float(aligned(np.ravel(values), np.float32))
 
 
-def uint_array(values):
-    """mi.UInt32 from any array of non-negative integers (flattened)."""
+def uint_array(values, copy: bool = True):
+    """mi.UInt32 from any array of non-negative integers (flattened).
+
+    The LLVM backend maps the NumPy memory it is given rather than copying it, so by
+    default it gets a copy of its own. ``copy=False`` hands over ``values`` itself, which
+    must be an :func:`aligned_empty` uint32 array that nothing writes to afterwards.
+    """
     import mitsuba as mi
 
+    if not copy:
+        if values.dtype != np.uint32 or values.ctypes.data % ALIGNMENT \
+                or not values.flags.c_contiguous:
+            raise ValueError("copy=False needs an aligned, contiguous uint32 array")
+        return mi.UInt32(values.reshape(-1))
     return mi.UInt32(aligned(np.ravel(values), np.uint32))
 
 

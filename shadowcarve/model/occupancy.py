@@ -23,7 +23,7 @@ import numpy as np
 from scipy import ndimage
 
 from .cells import CORNERS, EMPTY_SLOT, FIRST_SLOT, SOLID_SLOT, cells_per_axis
-from .jit import float_array, padded_size, uint_array
+from .jit import aligned_empty, float_array, padded_size, uint_array
 
 #: Cells per side of a brick, the unit in which rays find where occupied space begins
 #: and ends along them (:func:`occupied_samples`).
@@ -108,15 +108,22 @@ class Occupancy:
             inside[...] = True
             for dz, dy, dx in CORNERS:
                 inside &= solid[dz:dz + cells, dy:dy + cells, dx:dx + cells]
-        occupied = reached & ~inside
-        flat = np.flatnonzero(occupied)
-        slot = np.where(inside.ravel(), SOLID_SLOT, EMPTY_SLOT).astype(np.uint32)
+        # Built in place and handed to Dr.Jit as soon as each is done: at 256^3 the cell
+        # tables are tens of MB each, made while the fit's arrays stand.
+        occupied = reached
+        occupied &= ~inside
+        flat = np.flatnonzero(occupied).astype(np.uint32)
+        slot = aligned_empty(inside.size, np.uint32)
+        slot[...] = EMPTY_SLOT
+        slot[inside.ravel()] = SOLID_SLOT
         slot[flat] = np.arange(FIRST_SLOT, flat.size + FIRST_SLOT, dtype=np.uint32)
+        slot = uint_array(slot, copy=False)
         # A node is a corner of an occupied cell when one of the 8 cells around it is.
         touched = np.zeros((res,) * 3, bool)
         for dz, dy, dx in CORNERS:
             touched[dz:dz + cells, dy:dy + cells, dx:dx + cells] |= occupied
-        nodes = np.flatnonzero(touched)
+        nodes = uint_array(np.flatnonzero(touched).astype(np.uint32))
+        del touched
         n_bricks = -(-cells // BRICK)
         padded = np.zeros((n_bricks * BRICK,) * 3, bool)
         # Rays march through solid cells too: that is where they end.
@@ -127,8 +134,8 @@ class Occupancy:
         whole = padded.reshape(n_bricks, BRICK, n_bricks, BRICK, n_bricks, BRICK).all((1, 3, 5))
         bricks[ndimage.binary_erosion(whole, np.ones((3, 3, 3), bool), border_value=0)] = 2.0
         n_solid = int(np.count_nonzero(inside))
-        return cls(res=res, slot=uint_array(slot), cells=uint_array(flat),
-                   nodes=uint_array(nodes), n_cells=int(flat.size),
+        return cls(res=res, slot=slot, cells=uint_array(flat),
+                   nodes=nodes, n_cells=int(flat.size),
                    n_solid=n_solid, solid_sigma=float(solid_sigma) if n_solid else 0.0,
                    bricks=float_array(bricks), brick_res=n_bricks)
 

@@ -140,9 +140,14 @@ class ShadowModel:
 
     def shadow_map(self, light_index: int, grid: DensityGrid) -> DeepShadowMap:
         """The (cached) shadow-map geometry of a light at this grid resolution; it keeps
-        no marched map, so the cache holds geometry only."""
+        no marched map, so the cache holds geometry only, and only for the resolution
+        last asked for."""
         key = (light_index, grid.res)
         if key not in self._maps:
+            # Another grid's geometry (its light rays, its ragged layouts and the occupancy
+            # they were made for) is not kept beside this one's: a fit's model predicts
+            # grid after finer grid.
+            self._maps = {k: m for k, m in self._maps.items() if k[1] == grid.res}
             res = max(8, int(round(self.config.light_res_factor * grid.res)))
             if self.config.light_ray_spacing > 0:
                 res = min(res, max(8, rays_for_spacing(self.lights[light_index], self.bounds,
