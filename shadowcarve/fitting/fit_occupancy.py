@@ -115,20 +115,17 @@ def optical_distance(tau: np.ndarray, cap: float, slab: int = SLAB_PLANES) -> np
     numpy.ndarray of float32, shape (R, R, R)
     """
     shape = tau.shape
+    box = tuple((0, n) for n in shape)
     cost = np.empty(shape, np.float32)
-    for z in range(0, shape[0], slab):
-        cost[z:z + slab] = _eroded(tau, ((z, min(z + slab, shape[0])), (0, shape[1]),
-                                         (0, shape[2])))
+    for part in _slabs(box, slab):
+        cost[_slices(part)] = _eroded(tau, part)
     dist = np.full(shape, cap, np.float32)
     dist[cost <= 0.0] = 0.0
-    box = tuple((0, n) for n in shape)
     while box is not None:
         changed = None
-        (z0, z1), rest = box[0], box[1:]
-        for z in range(z0, z1, slab):
-            part = ((z, min(z + slab, z1)),) + rest
+        for part in _slabs(box, slab):
             step = _eroded(dist, part)
-            here = tuple(slice(a, b) for a, b in part)
+            here = _slices(part)
             step += cost[here]
             lower = step < dist[here]
             if lower.any():
@@ -139,14 +136,26 @@ def optical_distance(tau: np.ndarray, cap: float, slab: int = SLAB_PLANES) -> np
     return dist
 
 
+def _slabs(box, slab: int):
+    """``box`` (``((lo, hi),) * 3``) cut along the first axis into boxes ``slab`` deep."""
+    (z0, z1), rest = box[0], box[1:]
+    for z in range(z0, z1, slab):
+        yield ((z, min(z + slab, z1)),) + rest
+
+
+def _slices(box) -> tuple:
+    """``box`` as index slices."""
+    return tuple(slice(a, b) for a, b in box)
+
+
 def _eroded(values: np.ndarray, box) -> np.ndarray:
     """The least value of the 27 nodes around each node of ``box`` (``((lo, hi),) * 3``),
     nodes outside the grid counting as 0, float32."""
     lo = [max(a - 1, 0) for a, _ in box]
     hi = [min(b + 1, n) for (_, b), n in zip(box, values.shape)]
-    window = values[tuple(slice(a, b) for a, b in zip(lo, hi))].astype(np.float32, copy=False)
+    window = values[_slices(zip(lo, hi))].astype(np.float32, copy=False)
     eroded = ndimage.grey_erosion(window, size=(3, 3, 3), mode="constant", cval=0.0)
-    return eroded[tuple(slice(a - w, b - w) for (a, b), w in zip(box, lo))]
+    return eroded[_slices((a - w, b - w) for (a, b), w in zip(box, lo))]
 
 
 def _bounding_box(flags: np.ndarray, box):
