@@ -6,6 +6,7 @@ from __future__ import annotations
 from contextlib import contextmanager
 
 import numpy as np
+import pytest
 
 from shadowcarve.elements import Bounds, Receiver
 from shadowcarve.fitting.config import schedule_for
@@ -295,6 +296,19 @@ def test_layers_on_the_floor_are_what_lies_low_away_from_what_stands_on_it():
     # The layers hug the floor whichever way its normal points.
     down = Receiver("floor", FLOOR.center, FLOOR.axis_v, FLOOR.axis_u)
     assert np.array_equal(receiver_layers(solid, grid, [down], 6.0)[0] > 0, layer)
+
+
+@pytest.mark.parametrize("slab", [1, 5])
+def test_layers_measured_a_few_planes_at_a_time_are_the_whole_grids(slab):
+    """Slab by slab, the layers of a random solid on a tilted floor are those measured
+    over the whole grid at once, to the node."""
+    res = 20
+    grid = DensityGrid(Bounds((-0.7, 0.1, -0.2), (0.5, 0.9, 0.4)), res)
+    solid = np.random.default_rng(3).random((res,) * 3) < 0.3
+    tilted = Receiver("floor", (0.0, 0.2, 0.1), (0.5, 0.1, 0.0), (0.0, -0.1, -0.4))
+    whole, n = receiver_layers(solid, grid, [FLOOR, tilted], 4.0, slab=res)
+    labels, m = receiver_layers(solid, grid, [FLOOR, tilted], 4.0, slab=slab)
+    assert n == m > 1 and np.array_equal(labels, whole)
 
 
 def test_coordinates_along_a_direction_are_the_nodes_positions_projected():

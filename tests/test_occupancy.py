@@ -261,6 +261,33 @@ def test_ragged_layouts_are_made_once_per_occupancy():
                                       np.asarray(theirs_map.visibility(points)))
 
 
+def test_dropped_layouts_let_the_old_occupancy_go():
+    """A model's cached layouts keep the occupancy they were made for alive; after
+    ``drop_layouts`` nothing of the model holds it, and the next build makes new ones."""
+    import gc
+    import weakref
+
+    import mitsuba as mi
+
+    res = 16
+    z, y, x = np.meshgrid(*(np.arange(res),) * 3, indexing="ij")
+    ball = (x - 8) ** 2 + (y - 8) ** 2 + (z - 8) ** 2 <= 16
+    sigma = mi.Float(np.where(ball, 50.0, 0.0).astype(np.float32).ravel())
+    model = ShadowModel([LIGHTS["point"]], [FLOOR], BOUNDS)
+    grid = DensityGrid(BOUNDS, res)
+    occ = Occupancy.from_nodes(ball)
+    first = model.shadow_map(0, grid).build(sigma, res, occ).layouts
+    alive = weakref.ref(occ)
+    del occ
+    gc.collect()
+    assert alive() is not None  # the cached layouts hold it
+    model.drop_layouts()
+    gc.collect()
+    assert alive() is None
+    again = model.shadow_map(0, grid).build(sigma, res, Occupancy.from_nodes(ball)).layouts
+    assert all(a is not b for a, b in zip(first, again))
+
+
 def test_a_sparse_fit_is_the_dense_fit(tmp_path):
     """The whole fit on both paths: the same losses step for step and the same density,
     while the sparse one marched a part of the cells."""

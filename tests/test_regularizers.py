@@ -62,12 +62,12 @@ def test_surface_area_step_descends_and_stays_in_the_allowed_region():
     res = 12
     grid = DensityGrid(Bounds((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0)), res,
                        np.random.default_rng(5).normal(0, 2, (res,) * 3).astype(np.float32))
-    allowed = np.ones((res,) * 3, np.float32)
-    allowed[:, :, : res // 2] = 0.0
+    allowed = np.ones((res,) * 3, bool)
+    allowed[:, :, : res // 2] = False
     step = regularizers.surface_area_step(grid.raw, grid.activation, res, grid.voxel_size,
-                                          mi.Float(allowed.ravel()), 0.05)
+                                          mi.Bool(allowed.ravel()), 0.05)
     s = np.asarray(step)
-    assert np.all(s[allowed.ravel() == 0] == 0) and np.abs(s).max() > 0
+    assert np.all(s[~allowed.ravel()] == 0) and np.abs(s).max() > 0
     assert np.sqrt(np.mean(s**2)) == pytest.approx(0.05, rel=1e-3)
 
     def area(raw):

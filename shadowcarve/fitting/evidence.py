@@ -47,6 +47,9 @@ FRAMES_PER_LIGHT = 24
 #: Frames in all: with more than four lights each light gets its share of these, so a
 #: test costs the same whatever the number of lights.
 MAX_FRAMES = 96
+#: z-planes of the grid the layer test measures at a time (its float64 temporaries are
+#: a few of these planes' worth, not the whole grid's).
+LAYER_PLANES = 32
 
 
 @dataclass
@@ -291,8 +294,8 @@ def silent_edits(grid: DensityGrid, raw: np.ndarray, labels: np.ndarray, n: int,
     return raw, base, (edited, edited_volume, changes)
 
 
-def receiver_layers(solid: np.ndarray, grid: DensityGrid, receivers, voxels: float
-                    ) -> tuple[np.ndarray, int]:
+def receiver_layers(solid: np.ndarray, grid: DensityGrid, receivers, voxels: float,
+                    slab: int = LAYER_PLANES) -> tuple[np.ndarray, int]:
     """The layers of ``solid`` lying on the receivers, as connected pieces (26-connected).
 
     A node belongs to a layer when it lies within ``voxels`` node spacings above a
@@ -310,6 +313,9 @@ def receiver_layers(solid: np.ndarray, grid: DensityGrid, receivers, voxels: flo
     receivers : sequence of Receiver
     voxels : float
         The layers' thickness, in node spacings along each receiver's normal.
+    slab : int
+        z-planes measured at a time (the same layers for any value; a whole 256³ grid's
+        heights and feet at once took 0.7 GB of float64 temporaries).
 
     Returns
     -------
@@ -317,39 +323,82 @@ def receiver_layers(solid: np.ndarray, grid: DensityGrid, receivers, voxels: flo
         int (res, res, res), 0 outside the layers.
     n : int
     """
-    spacing = grid.extent / grid.res  # (x, y, z)
-    centre = 0.5 * (np.asarray(grid.bounds.lo) + np.asarray(grid.bounds.hi))
     layer = np.zeros(solid.shape, bool)
+    slabs = [slice(z, min(z + slab, grid.res)) for z in range(0, grid.res, slab)]
     for rec in receivers:
-        normal = rec.normal if np.dot(centre - rec.center, rec.normal) >= 0 else -rec.normal
-        step = float(np.abs(normal) @ spacing)
-        height = _along(grid, rec.center, normal) / step
-        axes = [np.asarray(a) / np.linalg.norm(a) for a in (rec.axis_u, rec.axis_v)]
-        half = [float(np.linalg.norm(a)) for a in (rec.axis_u, rec.axis_v)]
-        steps = [float(np.abs(a) @ spacing) for a in axes]
-        coords = [_along(grid, rec.center, a) for a in axes]
-        within = (np.abs(coords[0]) <= half[0] + steps[0]) & \
-            (np.abs(coords[1]) <= half[1] + steps[1])
+        plane = _ReceiverPlane(grid, rec)
         # Feet on the plane, in cells one node spacing wide: counted from the lowest
         # node so that a grid aligned with the plane puts each column in one cell.
-        cells = [np.floor((c - c.min()) / st + 0.5).astype(int) for c, st in zip(coords, steps)]
-        low = solid & within & (height >= -1.0) & (height < voxels)
-        standing = solid & (height >= voxels) & (height < voxels + 2.0)
-        feet = np.zeros((cells[0].max() + 1, cells[1].max() + 1), bool)
-        feet[cells[0][standing], cells[1][standing]] = True
+        feet = np.zeros(plane.cell_counts(), bool)
+        for planes in slabs:
+            height, _, cells = plane.measures(planes)
+            standing = solid[planes] & (height >= voxels) & (height < voxels + 2.0)
+            feet[cells[0][standing], cells[1][standing]] = True
         feet = ndimage.binary_dilation(feet, np.ones((3, 3), bool))
-        layer |= low & ~feet[cells[0], cells[1]]
+        for planes in slabs:
+            height, within, cells = plane.measures(planes)
+            low = solid[planes] & within & (height >= -1.0) & (height < voxels)
+            layer[planes] |= low & ~feet[cells[0], cells[1]]
     return ndimage.label(layer, structure=np.ones((3, 3, 3), bool))
 
 
-def _along(grid: DensityGrid, origin, direction) -> np.ndarray:
-    """``(p - origin) . direction`` at every node ``p`` of ``grid``, float64 (R, R, R)
-    [z, y, x]: summed from one axis at a time, so that no (R, R, R, 3) array of positions
-    is made (a 256³ grid's would take 400 MB, and its differences as much again)."""
+class _ReceiverPlane:
+    """A receiver's plane as :func:`receiver_layers` measures the grid's nodes against
+    it: height in node spacings along its normal (toward the box's centre), whether a
+    node lies over its extent, and the cell of the node's foot on it."""
+
+    def __init__(self, grid: DensityGrid, rec):
+        spacing = grid.extent / grid.res  # (x, y, z)
+        centre = 0.5 * (np.asarray(grid.bounds.lo) + np.asarray(grid.bounds.hi))
+        self.grid, self.origin = grid, rec.center
+        self.normal = rec.normal if np.dot(centre - rec.center, rec.normal) >= 0 \
+            else -rec.normal
+        self.step = float(np.abs(self.normal) @ spacing)
+        self.axes = [np.asarray(a) / np.linalg.norm(a) for a in (rec.axis_u, rec.axis_v)]
+        self.half = [float(np.linalg.norm(a)) for a in (rec.axis_u, rec.axis_v)]
+        self.steps = [float(np.abs(a) @ spacing) for a in self.axes]
+        # The whole grid's lowest and highest coordinates, as _along would give them.
+        self.low = [_along_extreme(grid, rec.center, a, np.min) for a in self.axes]
+        self.high = [_along_extreme(grid, rec.center, a, np.max) for a in self.axes]
+
+    def cell_counts(self) -> tuple[int, int]:
+        return tuple(int(np.floor((h - lo) / st + 0.5)) + 1
+                     for h, lo, st in zip(self.high, self.low, self.steps))
+
+    def measures(self, planes: slice):
+        """Height (float64), over-the-extent (bool) and foot cells (two int arrays) of
+        the nodes of z-planes ``planes``, each (planes, R, R)."""
+        height = _along(self.grid, self.origin, self.normal, planes) / self.step
+        coords = [_along(self.grid, self.origin, a, planes) for a in self.axes]
+        within = (np.abs(coords[0]) <= self.half[0] + self.steps[0]) & \
+            (np.abs(coords[1]) <= self.half[1] + self.steps[1])
+        cells = [np.floor((c - lo) / st + 0.5).astype(int)
+                 for c, lo, st in zip(coords, self.low, self.steps)]
+        return height, within, cells
+
+
+def _axis_terms(grid: DensityGrid, origin, direction) -> list[np.ndarray]:
+    """``(p - origin) . direction``'s term of each axis, x, y, z: float64 (R,) each."""
     lo, res = np.asarray(grid.bounds.lo), grid.res
     axis = [lo[a] + (np.arange(res) + 0.5) * (grid.extent[a] / res) - origin[a] for a in range(3)]
-    x, y, z = (direction[a] * axis[a] for a in range(3))
-    return z[:, None, None] + y[None, :, None] + x[None, None, :]
+    return [direction[a] * axis[a] for a in range(3)]
+
+
+def _along(grid: DensityGrid, origin, direction, planes: slice = slice(None)) -> np.ndarray:
+    """``(p - origin) . direction`` at the nodes ``p`` of ``grid``'s z-planes ``planes``
+    (all by default), float64 (planes, R, R) [z, y, x]: summed from one axis at a time, so
+    that no (R, R, R, 3) array of positions is made (a 256³ grid's would take 400 MB, and
+    its differences as much again)."""
+    x, y, z = _axis_terms(grid, origin, direction)
+    return z[planes, None, None] + y[None, :, None] + x[None, None, :]
+
+
+def _along_extreme(grid: DensityGrid, origin, direction, extreme) -> float:
+    """``extreme`` (np.min or np.max) of :func:`_along` over the whole grid, from the
+    axes' own extremes: rounding is monotonic, so the sum of the extremes, added in
+    :func:`_along`'s order, is the extreme of the sums exactly."""
+    x, y, z = (extreme(t) for t in _axis_terms(grid, origin, direction))
+    return float((z + y) + x)
 
 
 def undetermined(hull: np.ndarray, solid: np.ndarray, picture=None) -> dict:

@@ -44,15 +44,17 @@ class FrameSet:
         return self.intrinsics.w * self.intrinsics.h
 
     def rays(self):
-        """World rays of every camera's working pixels: origins, directions (n_cameras * h * w, 3).
+        """World rays of every camera's working pixels: origins, directions, float32
+        (n_cameras * h * w, 3).
 
         Computed once (carving, the trainer and the outline evidence all need them); do
         not modify the arrays.
         """
         if self._rays is None:
+            # float32, what Dr.Jit and Mitsuba trace them in: half the memory of float64.
             pairs = [pixel_rays(self.intrinsics, c2w) for c2w in self.cameras]
-            self._rays = (np.concatenate([p[0] for p in pairs]),
-                          np.concatenate([p[1] for p in pairs]))
+            self._rays = (np.concatenate([p[0] for p in pairs]).astype(np.float32),
+                          np.concatenate([p[1] for p in pairs]).astype(np.float32))
         return self._rays
 
     def coarsened(self, factor: int) -> FrameSet:

@@ -119,8 +119,8 @@ def surface_area_step(raw, activation, res: int, voxel_size: float, allowed, siz
         Raw to extinction (``DensityGrid.activation``).
     res, voxel_size
         The grid's nodes per axis and voxel size (world units).
-    allowed : mi.Float or None
-        1 where the fit may change the grid, 0 elsewhere (no step there).
+    allowed : mi.Bool or None
+        True where the fit may change the grid (no step elsewhere).
     size : float
         The step at nodes where the gradient equals its RMS over the grid (raw units).
     weights : tuple of 3 floats, optional
@@ -138,7 +138,7 @@ def surface_area_step(raw, activation, res: int, voxel_size: float, allowed, siz
     dr.backward(surface_area(activation(raw), res, voxel_size, AREA_STEP_EPS, weights))
     grad = dr.grad(raw)
     if allowed is not None:
-        grad *= allowed
+        grad = dr.select(allowed, grad, 0.0)
     # Normalised by one global RMS, not per node: the step's size does not depend on
     # the grid's resolution or the area's scale, and relative sizes stay as they are.
     rms = dr.sqrt(dr.mean(dr.square(grad)))

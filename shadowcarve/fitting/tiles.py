@@ -42,18 +42,32 @@ class TileSampler:
         _, h, w = masks.shape
         self.width, self.nx, self.ny = w, w - self.tw + 1, h - self.th + 1
         self.share = float(shadow_share)
+        self.masks = masks  # read, never written: the frame set's own array
         self.pixels: list[np.ndarray] = []
         self.has_shadow: np.ndarray | None = None
-        self.p_shadow: np.ndarray | None = None
         if self.share > 0:
-            ax, ay = _origin_matrix(w, self.tw), _origin_matrix(h, self.th)
-            shadow = masks > 0
-            counts = shadow.reshape(len(masks), -1).sum(1)
-            self.has_shadow = counts > 0
-            self.pixels = [np.flatnonzero(m) for m in shadow]
-            # Two products, not one three-operand einsum (which loops over all five axes).
-            self.p_shadow = ay.T @ shadow.astype(np.float64) @ ax
-            self.p_shadow /= np.maximum(counts, 1)[:, None, None]
+            self.ax, self.ay = _origin_matrix(w, self.tw), _origin_matrix(h, self.th)
+            self.pixels = [np.flatnonzero(m > 0) for m in masks]
+            self.counts = np.array([len(p) for p in self.pixels])
+            self.has_shadow = self.counts > 0
+
+    def shadow_probability(self, frames: np.ndarray, x0: np.ndarray, y0: np.ndarray):
+        """Probability that a tile drawn over a shadow pixel of frame ``frames[i]`` starts
+        at ``(x0[i], y0[i])``, float (n,); 0 for a frame without shadow.
+
+        Only pixels inside the tile can send their tiles to its origin (clipping moves an
+        origin inward, never past the pixel), so the sum runs over the tile's own pixels:
+        ``sum_{y,x} shadow[y, x] ay[y, y0] ax[x, x0] / count`` without a table of every
+        origin of every frame.
+        """
+        dy, dx = np.arange(self.th), np.arange(self.tw)
+        y = y0[:, None] + dy  # (n, th)
+        x = x0[:, None] + dx  # (n, tw)
+        shadow = self.masks[frames[:, None, None], y[:, :, None], x[:, None, :]] > 0
+        wy = self.ay[y, y0[:, None]]  # (n, th)
+        wx = self.ax[x, x0[:, None]]  # (n, tw)
+        p = np.einsum("nij,ni,nj->n", shadow, wy, wx)
+        return p / np.maximum(self.counts[frames], 1)
 
     def draw(self, rng: np.random.Generator, frames: np.ndarray):
         """Origins (x0, y0) and weights of one tile per entry of ``frames`` (int (n,))."""
@@ -71,6 +85,6 @@ class TileSampler:
                 x0[i] = min(max(x - rng.integers(self.tw), 0), self.nx - 1)
                 y0[i] = min(max(y - rng.integers(self.th), 0), self.ny - 1)
         uniform = 1.0 / (self.nx * self.ny)
-        mix = (1 - self.share) * uniform + self.share * self.p_shadow[frames, y0, x0]
+        mix = (1 - self.share) * uniform + self.share * self.shadow_probability(frames, x0, y0)
         weight = np.where(self.has_shadow[frames], uniform / mix, 1.0)
         return x0, y0, weight

@@ -22,7 +22,14 @@ from scipy import ndimage
 from ..elements import Bounds, Light, Receiver
 from ..files import atomically
 from ..model.grid import DensityGrid
-from ..model.jit import float_array, point_array, release_cached_memory, uint_array, vector_array
+from ..model.jit import (
+    bool_array,
+    float_array,
+    point_array,
+    release_cached_memory,
+    uint_array,
+    vector_array,
+)
 from ..model.occupancy import Occupancy
 from ..model.shadow import ShadowModel
 from . import regularizers
@@ -119,7 +126,7 @@ class Trainer:
         if cfg.reg.silhouette > 0 and hull is not None:
             from .silhouette import object_pixels
 
-            self.objects = float_array(object_pixels(frames, lights, receivers, bounds, hull))
+            self.objects = bool_array(object_pixels(frames, lights, receivers, bounds, hull))
         self.history = History()
         self._tv_floor = None  # tv_floor()
         self._tiles: TileSampler | None = None  # batch()
@@ -141,11 +148,11 @@ class Trainer:
     # -- set-up -----------------------------------------------------------------------
 
     def allowed(self, res: int) -> np.ndarray | None:
-        """The hull (dilated by one voxel) resampled to ``res``, float [z, y, x], or None."""
+        """The hull (dilated by one voxel) resampled to ``res``, bool [z, y, x], or None."""
         if self.hull is None or not self.cfg.reg.hull:
             return None
         dilated = ndimage.binary_dilation(self.hull, iterations=1)
-        return (resample_mask(dilated, res) > 0.01).astype(np.float32)
+        return resample_mask(dilated, res) > 0.01
 
     def occupancy(self, allowed: np.ndarray | None) -> Occupancy | None:
         """The cells of the marched grid that can hold density (:func:`marched_nonempty`),
@@ -235,12 +242,13 @@ class Trainer:
             loss = loss + reg.tv * regularizers.total_variation(
                 grid.raw, grid.res, self.tv_floor(grid), regularizers.face_weights(grid.extent))
         if self.objects is not None:
-            seen = dr.gather(mi.Float, self.objects, tgt_idx)
-            loss = loss + reg.silhouette * ray_mean(seen * dr.square(1.0 - pred.opacity))
+            seen = dr.gather(mi.Bool, self.objects, tgt_idx)
+            loss = loss + reg.silhouette * ray_mean(
+                dr.select(seen, dr.square(1.0 - pred.opacity), 0.0))
         dr.backward(loss)
         grad = dr.grad(grid.raw)
         if allowed is not None:
-            grad *= allowed
+            grad = dr.select(allowed, grad, 0.0)
         new_raw = self.adam.step(grid.raw, grad, lr)
         if reg.area_step > 0:  # outside Adam on purpose: see regularizers.surface_area_step
             new_raw = new_raw - regularizers.surface_area_step(
@@ -280,27 +288,51 @@ class Trainer:
             self.start_stage(k)
         stage_start = time.perf_counter()
         eval_at_start = self.history.eval_s
+        # The steps' model, targets, allowed region and occupancy are _steps' own, so none
+        # of them stands beside the evaluation below.
+        self._steps(k, stage, on_step)
+        evaluating = self.history.eval_s - eval_at_start
+        self.history.stage_times.append(time.perf_counter() - stage_start - evaluating)
+        if scheduled:
+            self.stages_done = k + 1
+            # The steps' cached blocks fit neither the evaluation's sizes nor a finer
+            # stage's: given back, they do not stand beside the evaluation's own.
+            release_cached_memory()
+            self.evaluate_now(k, stage.iterations)
+
+    def stage_targets(self, k: int, stage: Stage):
+        """The smoothed target masks of ``stage`` (mi.Float, frames x pixels), made with
+        those of all later stages at once; a finished stage's are dropped (a frame set's
+        worth each), and each is kept once, as the Dr.Jit array the steps read."""
+        needed = {s.sigma_px for s in self.cfg.stages[k:]} | {stage.sigma_px}
+        if stage.sigma_px not in self._targets:
+            made = self.frames.targets_for(sorted(needed))
+            self._targets = {}
+            for sigma in sorted(made):
+                self._targets[sigma] = float_array(made.pop(sigma))
+        self._targets = {s: t for s, t in self._targets.items() if s in needed}
+        return self._targets[stage.sigma_px]
+
+    def _steps(self, k: int, stage: Stage, on_step=None) -> None:
+        """The steps of stage ``k`` (``stage``) on the current grid."""
         rng = np.random.default_rng([self.cfg.seed, k])
         self.factor = marched_factor(self.cfg, stage)
         model = ShadowModel(self.lights, self.receivers, self.bounds,
                             shadow_config(self.cfg, stage, self.pixel))
-        needed = {s.sigma_px for s in self.cfg.stages[k:]} | {stage.sigma_px}
-        if stage.sigma_px not in self._targets:  # this stage's and all later ones' at once
-            self._targets = self.frames.targets_for(sorted(needed))
-        # A finished stage's targets are not read again (a frame set's worth each).
-        self._targets = {s: t for s, t in self._targets.items() if s in needed}
-        targets = float_array(self._targets[stage.sigma_px])
+        targets = self.stage_targets(k, stage)
         allowed_nodes = self.allowed(stage.resolution)
         occupancy = self.occupancy(allowed_nodes)
-        allowed = None if allowed_nodes is None else float_array(allowed_nodes)
+        allowed = None if allowed_nodes is None else bool_array(allowed_nodes)
         if allowed is not None:  # space proved empty stays empty
-            self.grid.raw = dr.select(allowed > 0, self.grid.raw, EMPTY_RAW)
+            self.grid.raw = dr.select(allowed, self.grid.raw, EMPTY_RAW)
         for i in range(stage.iterations):
             if i % OCCUPANCY_EVERY == 0 and i > 0:
                 if occupancy is not None:
                     # The rebuild's NumPy work on the whole grid would stand beside the
-                    # steps' cached blocks; the next step allocates its own again.
+                    # steps' cached blocks and the old occupancy; the next step allocates
+                    # its own again.
                     occupancy = None
+                    model.drop_layouts()
                     release_cached_memory()
                 occupancy = self.occupancy(allowed_nodes)
             lr = stage.lr * self.cfg.optim.lr_decay ** (i / max(stage.iterations, 1))
@@ -314,14 +346,6 @@ class Trainer:
             every = self.cfg.eval_every
             if every > 0 and (i + 1) % every == 0 and i + 1 < stage.iterations:
                 self.evaluate_now(k, i + 1)
-        evaluating = self.history.eval_s - eval_at_start
-        self.history.stage_times.append(time.perf_counter() - stage_start - evaluating)
-        if scheduled:
-            self.stages_done = k + 1
-            # The steps' cached blocks fit neither the evaluation's sizes nor a finer
-            # stage's: given back, they do not stand beside the evaluation's own.
-            release_cached_memory()
-            self.evaluate_now(k, stage.iterations)
 
     def elapsed(self) -> float:
         """Training seconds since the start, evaluation left out."""

@@ -223,7 +223,7 @@ class DeepShadowMap:
         :meth:`build`: each making marches every light ray over the bricks and waits for
         the stored size."""
         if self._ragged[0] is not occupancy:
-            self._ragged = (None, [])  # the old occupancy's memory goes first
+            self.drop_layouts()  # the old occupancy's memory goes first
             voxel = float(np.min(np.asarray(self.bounds.hi) - np.asarray(self.bounds.lo))) \
                 / grid_res
             layouts = [RaggedLayout.from_ranges(
@@ -231,6 +231,11 @@ class DeepShadowMap:
                 BLOCK) for view, rays in zip(self.views, self.rays)]
             self._ragged = (occupancy, layouts)
         return self._ragged[1]
+
+    def drop_layouts(self) -> None:
+        """Forget the ragged layouts and the occupancy they were made for (which they
+        keep alive until the next :meth:`build` with another one)."""
+        self._ragged = (None, [])
 
     def build(self, sigma, grid_res: int, occupancy=None) -> "MarchedShadowMap":
         """March every view through ``sigma`` (differentiable) and make its lookups; with

@@ -156,6 +156,13 @@ class ShadowModel:
                                             self.step_length(grid), self.receivers)
         return self._maps[key]
 
+    def drop_layouts(self) -> None:
+        """Let go of every light's ragged layouts and so of the occupancy they were made
+        for: a caller replacing its occupancy calls this first, or each light would keep
+        the old one alive beside the new until that light is predicted again."""
+        for geometry in self._maps.values():
+            geometry.drop_layouts()
+
     def predict(self, grid: DensityGrid, sigma, light_index: int, origin, direction,
                 jitter=0.5, occupancy=None) -> Prediction:
         """Differentiable prediction for world rays lit by light ``light_index``.
