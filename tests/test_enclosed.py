@@ -70,6 +70,20 @@ def test_the_outline_hull_among_some_nodes_is_the_whole_hull_there(setting):
     np.testing.assert_array_equal(part[among], whole[among])
 
 
+def test_the_outline_hull_projected_a_few_nodes_at_a_time_is_the_same(setting, monkeypatch):
+    """Nodes projected into each camera in parts of 1000 (not a divisor of the grid's
+    13824) give the hull of all of them at once."""
+    from shadowcarve.fitting import enclosed
+
+    ds, frames, error = setting
+    grid = _open_box(ds.bounds)
+    whole = outline_hull(grid, error, frames)
+    monkeypatch.setattr(enclosed, "NODES_PER_PROJECTION", 1000)
+    parts = outline_hull(grid, error, frames)
+    assert whole.any() and not whole.all()
+    np.testing.assert_array_equal(parts, whole)
+
+
 class _Judge(TrainingError):
     """The real outlines, and an error that only asks whether the hollow is filled."""
 

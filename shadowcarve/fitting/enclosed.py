@@ -32,6 +32,9 @@ from .frames import FrameSet
 OUTLINE_OPACITY = 0.5
 #: Training cameras marched together when drawing the outlines.
 CAMERAS_PER_BATCH = 16
+#: Nodes projected into a camera at a time: each takes its float64 and int64 pixel
+#: coordinates for a moment, a few hundred MB for the millions of a 256³ grid at once.
+NODES_PER_PROJECTION = 1 << 20
 
 
 @dataclass
@@ -88,10 +91,12 @@ def outline_hull(grid: DensityGrid, error: TrainingError, frames: FrameSet,
             outlines = (np.asarray(opacity) > OUTLINE_OPACITY).reshape(len(batch), intr.h,
                                                                        intr.w)
             for camera, outline in zip(batch, outlines):
-                uv = project(intr, frames.cameras[camera], nodes)
-                px = np.floor(np.nan_to_num(uv, nan=-1.0)).astype(int)
-                seen = in_image(intr, uv)
-                inside[seen] &= outline[px[seen, 1], px[seen, 0]]
+                for first in range(0, len(nodes), NODES_PER_PROJECTION):
+                    part = slice(first, first + NODES_PER_PROJECTION)
+                    uv = project(intr, frames.cameras[camera], nodes[part])
+                    px = np.floor(np.nan_to_num(uv, nan=-1.0)).astype(int)
+                    seen = in_image(intr, uv)
+                    inside[part][seen] &= outline[px[seen, 1], px[seen, 0]]
     out = np.zeros(grid.res**3, bool)
     out[tested] = inside
     return out.reshape((grid.res,) * 3)
