@@ -262,7 +262,7 @@ def prune(evaluator: Evaluator, trainer: Trainer, frames: FrameSet, cfg: FitConf
         record, changed = report.to_json(), changed or report.changed
     if cfg.evidence.fill:
         allowed = trainer.allowed(grid.res)
-        allowed = np.ones((grid.res,) * 3, bool) if allowed is None else allowed > 0
+        allowed = np.ones((grid.res,) * 3, bool) if allowed is None else allowed
         edited, filled = fill_enclosed(edited, level, error, frames, allowed, min_pixels)
         record["fill"], changed = filled.to_json(), changed or filled.filled > 0
     before = schedule_end_numbers(trainer)

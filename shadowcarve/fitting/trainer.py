@@ -180,7 +180,7 @@ class Trainer:
             inside = self.allowed(stage.resolution) if self.cfg.reg.hull else \
                 (resample_mask(self.hull, stage.resolution) > 0.5)
             sigma = -np.log1p(-opacity) / grid.voxel_size
-            raw = np.where(inside > 0.5, grid.activation.raw_for(np.array(sigma)), EMPTY_RAW)
+            raw = np.where(inside, grid.activation.raw_for(np.array(sigma)), EMPTY_RAW)
             grid = DensityGrid(self.bounds, stage.resolution, raw.astype(np.float32),
                                grid.activation)
         return grid
