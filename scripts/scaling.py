@@ -6,13 +6,18 @@
     python scripts/scaling.py --json                  # one JSON line per point
     python scripts/scaling.py --axis grid --sparse always --out runs/scaling_sparse.jsonl
     python scripts/scaling.py --axis grid --values 256 --scene bunny_lights8 --supersample 1
+    python scripts/scaling.py --axis grid --values 48 96 144 192 --sparse always --start fitted
 
 Each point runs in its own process (its peak memory is its own): it loads a bunny
 dataset (``--scene``: another bundled scene at its own views and size), carves the
 hull (48^3), and runs one fit stage at the point's grid resolution for a few steps,
-the grid marched ``--supersample`` times finer (2, one light's default). It reports
+the grid marched ``--supersample`` times finer (2, one light's default). The stage
+starts opaque inside the hull (``--start hull``) or, as a finer stage of a
+coarse-to-fine fit does, from a fitted grid upsampled to the point's resolution
+(``--start fitted``: the last checkpoint of ``shadowcarve fit scenes/SCENE.xml``,
+fitted once into ``runs/scaling/fitted-SCENE``, or ``--checkpoint``). It reports
 the set-up time (reading the masks, the signed-distance targets, carving), the median
-time of a step after the first (which compiles the kernels), and the peak resident
+time of a step after each light's first (which compile the kernels), and the peak resident
 memory. Views and image sizes other than the bundled 100 x 128 px are synthesised into
 ``runs/scaling/data`` first. A line ``time ~ size^k`` is fitted in log-log to each
 axis; the results go to ``docs/scaling.jsonl`` and a table on stdout.
@@ -46,7 +51,7 @@ from shadowcarve.fitting.config import DataConfig, FitConfig, ModelConfig, Stage
 from shadowcarve.fitting.frames import load_frames
 from shadowcarve.fitting.trainer import Trainer
 root, res, steps, image = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
-sparse, supersample = sys.argv[5], int(sys.argv[6])
+sparse, supersample, checkpoint = sys.argv[5], int(sys.argv[6]), sys.argv[7]
 t0 = time.perf_counter()
 ds = load_dataset(root)
 frames = load_frames(ds, image, 10)
@@ -57,11 +62,19 @@ frames.targets(stage.sigma_px)  # what a stage computes first
 hull = carve(frames, ds.lights, ds.receivers, ds.bounds, 48, 20)
 setup = time.perf_counter() - t0
 trainer = Trainer(frames, ds.lights, ds.receivers, ds.bounds, cfg, hull)
+if checkpoint:  # run_stage upsamples it to the stage's grid, as a finer stage does
+    from shadowcarve.fitting.optim import Adam
+    from shadowcarve.model.grid import DensityGrid
+    saved = np.load(checkpoint)
+    r0 = int(saved["res"])
+    trainer.grid = DensityGrid(ds.bounds, r0, np.asarray(saved["raw"]).reshape((r0,) * 3))
+    trainer.adam = Adam(r0**3, cfg.optim.beta1, cfg.optim.beta2)
 trainer.run_stage(0)
 t = np.diff([0.0] + [r["time"] for r in trainer.history.steps])
+warm = t[len(trainer.train_lights):]  # each light's first step compiles its kernels
 print(json.dumps({"setup_s": setup, "first_step_s": float(t[0]),
                   "occupied": trainer.occupied_share,
-                  "step_s": float(np.median(t[1:])) if len(t) > 1 else float(t[0]),
+                  "step_s": float(np.median(warm if len(warm) else t)),
                   "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
@@ -91,8 +104,19 @@ def scene_dataset(name: str) -> Path:
     return folder
 
 
+def fitted_checkpoint(scene: str) -> Path:
+    """The last checkpoint of the default fit of ``scene`` (fitted once)."""
+    run = REPO / "runs" / "scaling" / f"fitted-{scene}"
+    if not (run / "checkpoint.npz").is_file():
+        scene_dataset(scene)
+        subprocess.run([sys.executable, "-m", "shadowcarve", "fit", f"scenes/{scene}.xml",
+                        "--out", str(run), "--no-renders"],
+                       check=True, cwd=REPO, capture_output=True)
+    return run / "checkpoint.npz"
+
+
 def measure(axis: str, value: int, steps: int, sparse: str = "auto", scene: str = "bunny",
-            supersample: int = 2) -> dict:
+            supersample: int = 2, start: str = "hull", checkpoint: str = "") -> dict:
     point = {**BASE, axis: value}
     if scene == "bunny":
         root = dataset(point["views"], point["image"])
@@ -100,16 +124,19 @@ def measure(axis: str, value: int, steps: int, sparse: str = "auto", scene: str 
         root = scene_dataset(scene)
     else:
         raise SystemExit("--scene other than bunny: only the grid axis")
-    start = time.perf_counter()
+    if start == "fitted" and not checkpoint:
+        checkpoint = str(fitted_checkpoint(scene))
+    began = time.perf_counter()
     done = subprocess.run([sys.executable, "-c", POINT, str(root), str(point["grid"]),
-                           str(steps), str(point["image"]), sparse, str(supersample)],
+                           str(steps), str(point["image"]), sparse, str(supersample),
+                           checkpoint],
                           capture_output=True, text=True, cwd=REPO, check=False)
     if done.returncode != 0:
         return {"axis": axis, **point, "error": done.stderr.strip().splitlines()[-1:]}
     out = json.loads(done.stdout.strip().splitlines()[-1])
     return {"axis": axis, **point, "scene": scene, "supersample": supersample,
-            "sparse": sparse, **out,
-            "process_s": time.perf_counter() - start}
+            "sparse": sparse, "start": start, **out,
+            "process_s": time.perf_counter() - began}
 
 
 def exponent(rows: list[dict], axis: str, key: str) -> float | None:
@@ -133,13 +160,19 @@ def main() -> int:
                              "grid axis only")
     parser.add_argument("--supersample", type=int, default=2,
                         help="marched nodes per fit node along an axis (model.supersample)")
+    parser.add_argument("--start", default="hull", choices=("hull", "fitted"),
+                        help="the stage's start: opaque inside the carved hull, or the "
+                             "scene's default fit upsampled to the point's grid")
+    parser.add_argument("--checkpoint", default="",
+                        help="with --start fitted: a checkpoint.npz of a fit of the same "
+                             "dataset to start from instead")
     parser.add_argument("--out", default=str(REPO / "docs" / "scaling.jsonl"))
     args = parser.parse_args()
     rows = []
     for axis in args.axis:
         for value in (args.values if args.values else AXES[axis]):
             rows.append(measure(axis, value, args.steps, args.sparse, args.scene,
-                                args.supersample))
+                                args.supersample, args.start, args.checkpoint))
             print(json.dumps(rows[-1]) if args.json else rows[-1], file=sys.stderr, flush=True)
     Path(args.out).write_text("".join(json.dumps(r) + "\n" for r in rows))
     print("| axis | grid | views | image px | set-up s | step s | peak MB |")

@@ -94,6 +94,30 @@ def test_scaling_measures_a_point(tmp_path):
     assert "grid: setup_s ~ grid^" in done.stdout
 
 
+@pytest.mark.slow
+def test_scaling_starts_from_a_fitted_grid(tmp_path):
+    """--start fitted refines the checkpoint's grid, upsampled: density in half the box
+    occupies fewer cells than density everywhere."""
+    shares = []
+    for half in (False, True):
+        raw = np.full((8, 8, 8), -2.0, np.float32)
+        if half:
+            raw[:, :, 4:] = -30.0
+        checkpoint = tmp_path / f"checkpoint{int(half)}.npz"
+        np.savez(checkpoint, raw=raw.ravel(), res=8)
+        out = tmp_path / f"s{int(half)}.jsonl"
+        done = subprocess.run([sys.executable, "scripts/scaling.py", "--axis", "grid",
+                               "--values", "16", "--steps", "2", "--sparse", "always",
+                               "--supersample", "1", "--start", "fitted",
+                               "--checkpoint", str(checkpoint), "--out", str(out)],
+                              cwd=REPO, capture_output=True, text=True, check=False)
+        assert done.returncode == 0, done.stderr
+        (row,) = [json.loads(line) for line in out.read_text().splitlines()]
+        assert row["start"] == "fitted" and row["grid"] == 16
+        shares.append(row["occupied"])
+    assert shares[1] < 0.8 * shares[0]
+
+
 def test_one_light_ambiguity_gives_the_same_masks(tmp_path):
     """The cuboid grown toward its light casts the same masks (scripts/ambiguity.py)."""
     out = tmp_path / "ambiguity.json"
