@@ -120,7 +120,7 @@ def test_sparse_march_gradients_match_finite_differences(with_vis):
 def scene(res: int, seed: int):
     """A grid whose raw values are random inside a blob and frozen-empty outside, as a fit
     leaves space that carving emptied."""
-    from shadowcarve.fitting.trainer import EMPTY_RAW
+    from shadowcarve.fitting.fit_occupancy import EMPTY_RAW
 
     rng = np.random.default_rng(seed)
     mask = blob(res, seed)
@@ -370,7 +370,7 @@ def solid_scene(res: int, seed: int, per_voxel: float | None = None):
     """An opaque block (carving's opaque density, or ``per_voxel`` optical depth per
     voxel, perturbed) in frozen-empty space."""
     from shadowcarve.fitting.carve import OPAQUE_PER_VOXEL
-    from shadowcarve.fitting.trainer import EMPTY_RAW
+    from shadowcarve.fitting.fit_occupancy import EMPTY_RAW
 
     rng = np.random.default_rng(seed)
     grid = DensityGrid(BOUNDS, res)

@@ -34,11 +34,9 @@ from ..elements import Receiver
 from ..model.grid import DensityGrid
 from ..model.jit import float_array, point_array, vector_array
 from ..model.shadow import ShadowModel
-from .fit_occupancy import sparse_occupancy
+from .fit_occupancy import EMPTY_RAW, sparse_occupancy
 from .frames import FrameSet
 
-#: Raw value written where a part is removed (density ~1e-13 per voxel).
-EMPTY_RAW = -30.0
 #: Most parts tested one by one; the smaller rest are first tested together.
 MAX_TESTS = 12
 #: Training frames per light the error is measured on (evenly spread): a part that

@@ -12,6 +12,9 @@ from ..model.grid import DensityGrid
 from ..model.jit import float_array
 from ..model.occupancy import Occupancy
 
+#: Raw value of space proved or made empty: outside the allowed region, and where a part is
+#: removed (density ~1e-13 per voxel).
+EMPTY_RAW = -30.0
 #: Optical depth of one reference voxel below which density counts as empty space for
 #: the total variation (``regularizers.total_variation``'s floor).
 NEGLIGIBLE_DEPTH = 1e-4

@@ -57,7 +57,7 @@ def total_variation(raw, res: int, floor=None, weights=None):
 
     With ``floor``, raw values below it count as ``floor``: all empty space is alike, so
     the step from fitted density down to the frozen value outside the allowed region
-    (``trainer.EMPTY_RAW``) is not smoothed away. Counted in full, that step outweighs the
+    (``fit_occupancy.EMPTY_RAW``) is not smoothed away. Counted in full, that step outweighs the
     masks and erodes the hull from its boundary inward, most of all in flat and thin
     objects, which are mostly boundary.
     """

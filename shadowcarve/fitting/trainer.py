@@ -34,14 +34,18 @@ from ..model.occupancy import Occupancy
 from ..model.shadow import ShadowModel
 from . import regularizers
 from .config import FitConfig, Stage, marched_factor, shadow_config
-from .fit_occupancy import OCCUPANCY_EVERY, negligible_raw, resample_mask, sparse_occupancy
+from .fit_occupancy import (
+    EMPTY_RAW,
+    OCCUPANCY_EVERY,
+    negligible_raw,
+    resample_mask,
+    sparse_occupancy,
+)
 from .frames import FrameSet, pixel_length
 from .optim import Adam
 from .tiles import TileSampler
 
 TILE = 8
-#: Raw value of space outside the allowed region (density ~1e-13 per voxel).
-EMPTY_RAW = -30.0
 #: With few cameras the fit starts from the hull only when carving proved at least this
 #: much of the box empty (a hull that is most of the box bounds nothing).
 MAX_HULL_SHARE = 0.75
