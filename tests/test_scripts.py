@@ -208,6 +208,65 @@ def test_fit_from_truth_starts_at_the_truth(sphere_run, tmp_path):
     assert scores["hull"]["volumetric_iou"] == 0.0
 
 
+def _box_shell(n: int, wall: int, open_side: str) -> tuple[np.ndarray, np.ndarray]:
+    """A box's walls ``wall`` nodes thick on an n^3 grid standing on its floor (y = 0), one
+    side (``top`` or ``bottom``) open: the solid and its inside, bool [z, y, x]."""
+    solid = np.zeros((n, n, n), bool)
+    lo, hi = n // 4, 3 * n // 4
+    solid[lo:hi, 0:n // 2, lo:hi] = True
+    inside = np.zeros_like(solid)
+    ylo, yhi = (wall, n // 2) if open_side == "top" else (0, n // 2 - wall)
+    inside[lo + wall:hi - wall, ylo:yhi, lo + wall:hi - wall] = True
+    return solid & ~inside, inside
+
+
+def test_unseen_empty_is_a_domes_inside_and_not_a_cups():
+    """scripts/unseen_fill.py: under an upturned box on the floor, cameras around it and a
+    light above, the box's inside and nothing else is hidden from every camera and shaded;
+    the same box open at the top is lit inside, so nothing is."""
+    from shadowcarve.cameras import Intrinsics, look_at
+    from shadowcarve.elements import Light
+
+    unseen_fill = load("unseen_fill")
+    n = 32
+    lo, spacing = np.array([-1.0, 0.0, -1.0]), np.full(3, 2.0 / n)
+    intr = Intrinsics(w=64, h=64, fl_x=80.0, fl_y=80.0, cx=32.0, cy=32.0)
+    target = np.array([0.0, 0.5, 0.0])
+
+    def orbit(elevation):
+        return [look_at(target + 5 * np.array([np.cos(a) * np.cos(elevation), np.sin(elevation),
+                                               np.sin(a) * np.cos(elevation)]), target, (0, 1, 0))
+                for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)]
+
+    light = [Light("point", position=(0.3, 5.0, 0.2))]
+    dome, inside = _box_shell(n, 3, "bottom")
+    unseen = unseen_fill.unseen_empty(dome, lo, spacing, orbit(0.5), intr, light)
+    assert inside.sum() > 500
+    assert np.array_equal(unseen, inside)
+    cup, cup_inside = _box_shell(n, 3, "top")
+    assert not unseen_fill.unseen_empty(cup, lo, spacing, orbit(0.5), intr, light).any()
+    # Lit from below, the cup's inside is dark: cameras high enough to see its bottom
+    # leave nothing unseen, cameras too low to see it leave its bottom so.
+    sun = [Light("directional", direction=(0.0, 1.0, 0.0))]
+    assert not unseen_fill.unseen_empty(cup, lo, spacing, orbit(1.2), intr, sun).any()
+    low = unseen_fill.unseen_empty(cup, lo, spacing, orbit(0.5), intr, sun)
+    assert low.any() and not (low & ~cup_inside).any()
+    assert low[:, 3, :].sum() > low[:, 12, :].sum()
+
+
+def test_unseen_fill_recuts_a_run_as_the_fit_did(sphere_run):
+    """scripts/unseen_fill.py on a fitted sphere: before filling, the re-cut mesh scores
+    the run's own numbers; a solid sphere hides no empty space."""
+    run, metrics = sphere_run
+    done = subprocess.run([sys.executable, "scripts/unseen_fill.py", "--json", str(run)],
+                          cwd=REPO, capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    row = json.loads(done.stdout.strip().splitlines()[-1])
+    for key in ("volumetric_iou", "chamfer", "fscore"):
+        assert row["before"][key] == pytest.approx(metrics["fit"][key], abs=1e-6)
+    assert row["filled_share_of_solid"] < 0.01
+
+
 def test_upsample_jump_evaluates_a_fit_and_its_upsampled_grid(sphere_run):
     """scripts/upsample_jump.py: one line per resolution, the fitted one first."""
     run, metrics = sphere_run
