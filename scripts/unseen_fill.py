@@ -74,6 +74,13 @@ def blocked(solid: np.ndarray, lo, spacing, points: np.ndarray, target=None,
     return out
 
 
+def node_points(shape, lo, spacing, index: np.ndarray) -> np.ndarray:
+    """World positions (N, 3) of the nodes ``index`` (flat, [z, y, x] order) of a grid of
+    ``shape`` with its low corner at ``lo`` and node spacing ``spacing`` (x, y, z)."""
+    zyx = np.stack(np.unravel_index(index, shape), 1)
+    return np.asarray(lo, float) + (zyx[:, ::-1] + 0.5) * np.asarray(spacing, float)
+
+
 def unseen_empty(solid: np.ndarray, lo, spacing, cameras, intrinsics, lights) -> np.ndarray:
     """The empty nodes of ``solid`` hidden from every camera and shaded from every light.
 
@@ -91,8 +98,7 @@ def unseen_empty(solid: np.ndarray, lo, spacing, cameras, intrinsics, lights) ->
     from shadowcarve.cameras import in_image, project
 
     empty = np.flatnonzero(~solid.ravel())
-    zyx = np.stack(np.unravel_index(empty, solid.shape), 1)
-    points = np.asarray(lo, float) + (zyx[:, ::-1] + 0.5) * np.asarray(spacing, float)
+    points = node_points(solid.shape, lo, spacing, empty)
     left = np.ones(len(points), bool)
     for light in lights:
         idx = np.flatnonzero(left)
@@ -153,11 +159,12 @@ def run_row(run: Path) -> dict:
     pairs = int(m.get("smooth_pairs", 10))
     before = geometry(extract(sigma, bounds, level, smooth_pairs=pairs), gt).to_json()
     after = geometry(extract(filled, bounds, level, smooth_pairs=pairs), gt).to_json()
-    zyx = np.argwhere(fill)
-    inside = inside_mesh(gt.mesh, lo + (zyx[:, ::-1] + 0.5) * spacing) if len(zyx) else []
+    index = np.flatnonzero(fill)
+    inside = inside_mesh(gt.mesh, node_points(fill.shape, lo, spacing, index)) \
+        if len(index) else None
     return {"run": run.name, "filled_nodes": int(fill.sum()),
             "filled_share_of_solid": float(fill.sum() / max(solid.sum(), 1)),
-            "filled_inside_truth": float(np.mean(inside)) if len(zyx) else None,
+            "filled_inside_truth": float(np.mean(inside)) if inside is not None else None,
             "before": before, "after": after}
 
 
